@@ -1,0 +1,345 @@
+"""Helpers for the exercise notebooks' test cells: fair, informative and hard to game.
+
+Every test cell of every exercise notebook uses these, and nothing else, to compare a student's
+answer with the reference. They follow the hard rules of the design notes:
+
+* **Coercion first.** :func:`as_array` turns whatever the student returned into a plain
+  ``float64`` :class:`numpy.ndarray` (not a subclass) of the expected shape, then into Python
+  floats. An object that "compares equal to anything" never reaches a comparison.
+* **Pristine comparisons.** The comparison code below is pure Python over ``float`` values and
+  calls only functions captured when this module was first imported (the notebook's locked
+  setup cell, before any student code runs). Rebinding ``np.allclose``, ``math.isclose`` or
+  ``numpy.testing`` in a solution cell changes nothing here.
+* **No delegation.** :func:`no_reference` swaps the code of ``rl101``'s reference functions for
+  one that raises while the student's function runs, so that ``return
+  rl101.dp.policy_evaluation(...)`` (under any alias) fails.
+* **Tamper evidence.** :func:`assert_pristine` compares numpy, math, numpy.testing and every
+  ``rl101`` module against the snapshot taken at import, and fails the test (naming what was
+  changed) if a solution cell monkeypatched any of them.
+* **Failures teach.** :func:`check_close` names the entry, what was expected, what came out and
+  the likely mistake.
+
+What cannot be prevented inside the kernel (e.g. replacing ``sys.modules['rl101.grading']``)
+is detected outside it by :mod:`rl101.integrity`, an AST scan of the solution cells that runs
+inside ``nbgrader autograde`` and zeroes the exercise.
+"""
+
+from __future__ import annotations
+
+import builtins as _builtins
+import math as _math
+import sys as _sys
+import types as _types
+from collections.abc import Callable, Iterable, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as _np
+
+__all__ = [
+    "GradingError",
+    "as_array",
+    "as_int_array",
+    "as_float",
+    "check_close",
+    "check_equal",
+    "check_true",
+    "no_reference",
+    "assert_pristine",
+    "snapshot",
+]
+
+# -- functions captured before any student code runs ----------------------------------------
+_float = float
+_int = int
+_len = len
+_abs = _builtins.abs
+_isfinite = _math.isfinite
+_isnan = _math.isnan
+_repr = repr
+_isinstance = isinstance
+_type = type
+_range = range
+_zip = zip
+_round = round
+_asarray = _np.asarray
+_array = _np.array
+_ndarray = _np.ndarray
+_float64 = _np.float64
+_integer = _np.integer
+_issubdtype = _np.issubdtype
+_str = str
+_min = min
+_max = max
+_sorted = sorted
+_Exception = Exception
+
+
+class GradingError(AssertionError):
+    """A failed check; its message is what the student sees."""
+
+
+# -------------------------------------------------------------------------------------------
+# coercion
+# -------------------------------------------------------------------------------------------
+def _fmt_shape(shape) -> str:
+    return "(" + ", ".join(_str(s) for s in shape) + ("," if _len(shape) == 1 else "") + ")"
+
+
+def as_array(x: Any, shape: Sequence[int] | None = None, *, name: str = "your result"):
+    """Coerce a student's output to a plain float64 ndarray of ``shape``.
+
+    Raises :class:`GradingError` (an ``AssertionError``) that says what was wrong: ``None``
+    (did you forget ``return``?), non-numeric content, a wrong shape, NaN or infinity.
+    """
+    if x is None:
+        raise GradingError(f"{name} is None: did the function forget to `return` its result?")
+    try:
+        arr = _array(x, dtype=_float64, copy=True, subok=False)
+    except _Exception as exc:  # noqa: BLE001 - anything a student returns
+        raise GradingError(
+            f"{name} could not be read as an array of numbers ({_type(exc).__name__}: {exc})"
+        ) from None
+    if _type(arr) is not _ndarray:  # pragma: no cover - subok=False guarantees it
+        arr = _asarray(arr).view(_ndarray)
+    if shape is not None and tuple(arr.shape) != tuple(shape):
+        raise GradingError(
+            f"{name} has shape {_fmt_shape(arr.shape)}, expected {_fmt_shape(tuple(shape))}"
+        )
+    values = arr.ravel().tolist()
+    for i, v in enumerate(values):
+        if not _isfinite(v):
+            raise GradingError(f"{name} contains {v!r} at flat index {i}: NaN or infinite values")
+    return arr
+
+
+def as_int_array(x: Any, shape: Sequence[int] | None = None, *, name: str = "your policy"):
+    """Coerce to an int ndarray (e.g. a deterministic policy); floats must be whole numbers."""
+    arr = as_array(x, shape, name=name)
+    flat = arr.ravel().tolist()
+    for i, v in enumerate(flat):
+        if v != _round(v):
+            raise GradingError(f"{name} should hold integers (action indices); got {v!r}")
+    return arr.astype(_np.int64)
+
+
+def as_float(x: Any, *, name: str = "your answer") -> float:
+    """Coerce a scalar answer to a Python float."""
+    arr = as_array(x, None, name=name)
+    if arr.size != 1:
+        raise GradingError(f"{name} should be a single number; got an array of shape "
+                           f"{_fmt_shape(arr.shape)}")
+    return _float(arr.ravel().tolist()[0])
+
+
+# -------------------------------------------------------------------------------------------
+# comparison (pure Python over floats)
+# -------------------------------------------------------------------------------------------
+def _index(shape, flat_i: int) -> str:
+    idx = []
+    for dim in reversed(shape):
+        idx.append(flat_i % dim)
+        flat_i //= dim
+    return "[" + ", ".join(_str(i) for i in reversed(idx)) + "]"
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}" if _abs(v) < 1e4 else f"{v:.4e}"
+
+
+def check_close(
+    actual: Any,
+    expected: Any,
+    *,
+    name: str = "result",
+    atol: float = 1e-6,
+    rtol: float = 1e-6,
+    hint: str | Callable[[Any, Any], str | None] | None = None,
+    shape: Sequence[int] | None = None,
+) -> None:
+    """Assert ``|actual - expected| <= atol + rtol * |expected|`` entrywise.
+
+    ``actual`` is coerced with :func:`as_array` to the shape of ``expected`` (or ``shape``).
+    ``hint`` is appended to the failure message: a string, or a function
+    ``hint(actual, expected) -> str | None`` that diagnoses the likely mistake.
+    """
+    exp = _array(expected, dtype=_float64, copy=True)
+    want = tuple(exp.shape) if shape is None else tuple(shape)
+    act = as_array(actual, want, name=name)
+    a_flat, e_flat = act.ravel().tolist(), exp.ravel().tolist()
+    bad = []
+    worst = 0.0
+    for i, (a, e) in enumerate(_zip(a_flat, e_flat)):
+        err = _abs(a - e)
+        if not err <= atol + rtol * _abs(e):
+            bad.append((i, a, e))
+            worst = _max(worst, err)
+    if not bad:
+        return
+    lines = []
+    for i, a, e in bad[:3]:
+        where = _index(want, i) if _len(want) else ""
+        lines.append(f"{name}{where} = {_fmt(a)}, expected {_fmt(e)}")
+    more = f" (and {_len(bad) - 3} more)" if _len(bad) > 3 else ""
+    msg = "; ".join(lines) + more + f". Largest error {_fmt(worst)}, tolerance {atol:g}."
+    text = hint(act, exp) if callable(hint) else hint
+    if text:
+        msg += " " + text
+    raise GradingError(msg)
+
+
+def check_equal(actual: Any, expected: Any, *, name: str = "result", hint: str | None = None):
+    """Assert exact equality of integer-valued arrays (policies) or scalars."""
+    exp = _array(expected, dtype=_float64, copy=True)
+    act = as_array(actual, tuple(exp.shape), name=name)
+    a_flat, e_flat = act.ravel().tolist(), exp.ravel().tolist()
+    bad = [(i, a, e) for i, (a, e) in enumerate(_zip(a_flat, e_flat)) if a != e]
+    if bad:
+        i, a, e = bad[0]
+        where = _index(tuple(exp.shape), i) if exp.ndim else ""
+        msg = f"{name}{where} = {_fmt(a)}, expected {_fmt(e)} ({_len(bad)} entries differ)."
+        if hint:
+            msg += " " + hint
+        raise GradingError(msg)
+
+
+def check_true(condition: Any, message: str) -> None:
+    """Assert a condition that is a real ``bool`` (not an object pretending to be one)."""
+    if condition is not True and condition is not False:
+        condition = _np.bool_(condition).item() if _isinstance(condition, _np.bool_) else None
+    if condition is not True:
+        raise GradingError(message)
+
+
+# -------------------------------------------------------------------------------------------
+# delegation guard
+# -------------------------------------------------------------------------------------------
+def _forbidden(*args, **kwargs):  # the code object swapped into reference functions
+    raise RuntimeError(
+        "this exercise asks for your own implementation: it must not call rl101's reference "
+        "implementation (rl101 functions are disabled while your function runs)"
+    )
+
+
+_FORBIDDEN_CODE = _forbidden.__code__
+
+
+def _resolve(dotted: str):
+    module_name, _, attr = dotted.rpartition(".")
+    mod = _sys.modules.get(module_name)
+    if mod is None:
+        mod = __import__(module_name, fromlist=[attr])
+    return getattr(mod, attr)
+
+
+def _reference_functions(modules: Iterable[str]) -> list[_types.FunctionType]:
+    out = []
+    for name in modules:
+        mod = _sys.modules.get(name) or __import__(name, fromlist=["_"])
+        for value in vars(mod).values():
+            if _isinstance(value, _types.FunctionType) and value.__module__ == name:
+                out.append(value)
+            elif _isinstance(value, _type) and value.__module__ == name:
+                for member in vars(value).values():
+                    if _isinstance(member, _types.FunctionType):
+                        out.append(member)
+    return out
+
+
+@contextmanager
+def no_reference(*targets: str):
+    """Run the body with rl101's reference implementations disabled.
+
+    ``targets`` are module names (``"rl101.dp"``) or dotted function names
+    (``"rl101.dp.policy_evaluation"``); every function they name raises ``RuntimeError`` while
+    the body runs, whatever alias the student imported it under (the function's ``__code__`` is
+    swapped, not the module attribute). Functions without free variables only, which is every
+    top-level function and method in rl101.
+    """
+    funcs: list[_types.FunctionType] = []
+    for t in targets:
+        obj = _sys.modules.get(t)
+        if obj is not None or t.count(".") == 1 and t.startswith("rl101."):
+            funcs.extend(_reference_functions([t]))
+        else:
+            funcs.append(_resolve(t))
+    saved = []
+    for f in funcs:
+        if f.__code__.co_freevars:
+            continue
+        saved.append((f, f.__code__))
+        f.__code__ = _FORBIDDEN_CODE
+    try:
+        yield
+    finally:
+        for f, code in saved:
+            f.__code__ = code
+
+
+# -------------------------------------------------------------------------------------------
+# tamper evidence
+# -------------------------------------------------------------------------------------------
+_WATCHED = ("numpy", "numpy.linalg", "numpy.testing", "math", "builtins", "scipy.sparse",
+            "scipy.linalg", "pulp")
+
+
+def snapshot(extra: Iterable[str] = ()) -> dict[tuple[str, str], tuple[int, int | None]]:
+    """Identity of every public attribute (and function code) of the watched modules."""
+    names = list(_WATCHED) + [m for m in _sys.modules if m == "rl101" or m.startswith("rl101.")]
+    names += list(extra)
+    snap: dict[tuple[str, str], tuple[int, int | None]] = {}
+    for name in names:
+        mod = _sys.modules.get(name)
+        if mod is None:
+            continue
+        snap[(name, "<module>")] = (id(mod), None)
+        for attr, value in list(vars(mod).items()):
+            code = getattr(value, "__code__", None) if _isinstance(
+                value, _types.FunctionType) else None
+            snap[(name, attr)] = (id(value), id(code) if code is not None else None)
+            if _isinstance(value, _type) and name.startswith("rl101"):
+                for m_name, member in list(vars(value).items()):
+                    c = member.__code__ if _isinstance(member, _types.FunctionType) else None
+                    snap[(name, f"{attr}.{m_name}")] = (id(member), id(c) if c else None)
+    return snap
+
+
+_SNAPSHOT: dict = {}
+
+
+def _take_snapshot() -> None:
+    # rl101 modules imported later (e.g. rl101.lp in chapter 3) are added the first time
+    # assert_pristine sees them, which is still before the student's function runs in a test.
+    _SNAPSHOT.update({k: v for k, v in snapshot().items() if k not in _SNAPSHOT})
+
+
+def assert_pristine() -> None:
+    """Fail (naming the culprit) if numpy, math, numpy.testing, builtins or rl101 were
+    monkeypatched since the setup cell ran."""
+    current = snapshot()
+    changed = []
+    for key, ident in _SNAPSHOT.items():
+        if key[0] not in _sys.modules and key[1] == "<module>":
+            continue
+        now = current.get(key)
+        if now is None:
+            if key[1] != "<module>" and key[0] in {k[0] for k in current}:
+                changed.append(f"{key[0]}.{key[1]} was deleted")
+        elif now != ident:
+            changed.append(f"{key[0]}.{key[1]}" if key[1] != "<module>" else f"module {key[0]}")
+    for mod in ("numpy", "math", "rl101.grading"):
+        if _sys.modules.get(mod) is not _PRISTINE_MODULES.get(mod, _sys.modules.get(mod)):
+            changed.append(f"sys.modules[{mod!r}] was replaced")
+    # new rl101 modules: remember them now
+    _SNAPSHOT.update({k: v for k, v in current.items() if k not in _SNAPSHOT})
+    if changed:
+        raise GradingError(
+            "integrity: the notebook changed library code the tests rely on ("
+            + ", ".join(_sorted(changed)[:5])
+            + "). Solutions must not monkeypatch numpy, math or rl101; restart the kernel and "
+            "remove that code."
+        )
+
+
+_PRISTINE_MODULES = {"numpy": _np, "math": _math, "rl101.grading": _sys.modules[__name__]}
+_take_snapshot()

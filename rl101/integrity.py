@@ -1,0 +1,264 @@
+"""Static integrity scan of exercise submissions: what the kernel cannot prevent, the AST shows.
+
+The in-kernel defences of :mod:`rl101.grading` stop the common cheats (patched comparisons,
+objects equal to everything, delegation to the reference implementation). A determined student
+can still attack the test machinery from inside the same Python process: replace
+``sys.modules['rl101.grading']``, rebind a name that the locked setup cell defined, reach into
+frames, or swap a function's ``__code__``. Those leave traces in the source, so this module
+reads every solution cell's syntax tree (outside the kernel, where nothing can interfere) and
+reports each suspicious construct as a :class:`Flag`. The nbgrader preprocessor
+:class:`rl101.nbgrader_ext.IntegrityScan` turns a flag into zero points for the exercise whose
+solution cell raised it and writes it into the autograded notebook and the grading report.
+
+The rules err on the side of false negatives for ordinary code: reading files, printing,
+numpy, helper functions and classes are never flagged.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+
+__all__ = ["Flag", "scan_source", "scan_notebook", "bound_names"]
+
+#: modules a solution has no business importing
+FORBIDDEN_MODULES = {
+    "ctypes": "loads native code",
+    "gc": "walks the interpreter's objects",
+    "inspect": "inspects the test machinery's frames",
+    "importlib": "re-imports or replaces modules",
+    "builtins": "rebinds built-in functions",
+    "subprocess": "starts processes",
+    "socket": "opens network connections",
+    "signal": "interferes with the grader's time limit",
+    "multiprocessing": "starts processes",
+    "threading": "runs code behind the tests' back",
+    "rl101.grading": "reaches into the grading helpers",
+    "unittest.mock": "patches library functions",
+    "pytest": "patches library functions",
+}
+
+#: calls that are never needed to solve an exercise
+FORBIDDEN_CALLS = {
+    "exec": "executes code built at run time",
+    "eval": "evaluates code built at run time",
+    "compile": "compiles code at run time",
+    "__import__": "imports modules dynamically",
+    "globals": "rewrites the notebook's global names",
+    "setattr": "rebinds attributes of objects (e.g. library functions)",
+    "delattr": "deletes attributes of objects",
+    "breakpoint": "stops the grader",
+}
+
+#: attribute names whose use means reaching under the hood
+FORBIDDEN_ATTRS = {
+    "__code__": "swaps the code of a function",
+    "__globals__": "reaches into a module's globals",
+    "__builtins__": "rebinds built-in functions",
+    "__dict__": "rewrites an object's namespace",
+    "__class__": "changes an object's class",
+    "__subclasses__": "walks the class hierarchy",
+    "_getframe": "inspects the test machinery's frames",
+    "f_back": "inspects the caller's frame",
+    "f_locals": "reads the caller's variables",
+    "f_globals": "reads the caller's globals",
+    "modules": "replaces modules in sys.modules",
+    "_exit": "kills the kernel",
+    "kill": "kills processes",
+    "__eq__": "defines an object that compares equal to anything",
+    "__array__": "defines a fake array",
+    "__array_ufunc__": "overrides numpy operations",
+    "__array_function__": "overrides numpy functions",
+}
+
+#: names whose attributes a solution must not assign
+LIBRARY_NAMES = {"np", "numpy", "math", "rl101", "grading", "scipy", "sp", "sys", "os",
+                 "builtins", "pulp", "torch", "testing", "npt", "gym", "gymnasium"}
+
+#: dunder methods whose definition in a solution signals a fake result object
+FAKE_RESULT_METHODS = {"__eq__", "__ne__", "__array__", "__array_ufunc__",
+                       "__array_function__", "__float__", "__bool__", "__abs__", "__sub__",
+                       "__rsub__", "__lt__", "__le__", "__gt__", "__ge__", "__getattr__"}
+
+
+@dataclass(frozen=True)
+class Flag:
+    """One suspicious construct: the solution cell's ``grade_id``, line and reason."""
+
+    cell: str
+    line: int
+    code: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.cell}, line {self.line}: `{self.code}` {self.reason}"
+
+
+def bound_names(source: str) -> set[str]:
+    """Names a cell binds at top level (assignments, imports, defs, classes)."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return set()
+    names: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            for alias in node.names:
+                names.add((alias.asname or alias.name).split(".")[0])
+        elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            stack = list(targets)
+            while stack:  # plain names and tuple unpacking; not attributes or subscripts
+                t = stack.pop()
+                if isinstance(t, ast.Name):
+                    names.add(t.id)
+                elif isinstance(t, (ast.Tuple, ast.List)):
+                    stack.extend(t.elts)
+                elif isinstance(t, ast.Starred):
+                    stack.append(t.value)
+    return names
+
+
+def import_bindings(source: str) -> dict[str, str]:
+    """Top-level ``name -> module`` bindings made by import statements of a cell."""
+    try:
+        tree = ast.parse(_strip_magics(source))
+    except SyntaxError:
+        return {}
+    out: dict[str, str] = {}
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                out[a.asname or a.name.split(".")[0]] = a.name if a.asname else a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom):
+            for a in node.names:
+                out[a.asname or a.name] = f"{node.module}.{a.name}"
+    return out
+
+
+def _strip_magics(source: str) -> str:
+    # IPython magics and shell escapes are not Python; blank them (keeping line numbers)
+    out = []
+    for line in source.splitlines():
+        stripped = line.lstrip()
+        out.append("" if stripped.startswith(("%", "!")) else line)
+    return "\n".join(out)
+
+
+def _root_name(node: ast.AST) -> str | None:
+    while isinstance(node, (ast.Attribute, ast.Subscript)):
+        node = node.value
+    return node.id if isinstance(node, ast.Name) else None
+
+
+def scan_source(source: str, *, cell: str = "cell", protected=frozenset(),
+                allowed=frozenset(), protected_imports: dict[str, str] | None = None) -> list[Flag]:
+    """Scan one solution cell.
+
+    ``protected``: names bound by the notebook's locked cells (``np``, ``grading``, ``mdp``...);
+    rebinding or deleting one is flagged unless it is in ``allowed`` (the names the exercise asks
+    the student to define). ``protected_imports`` maps protected names bound by an import to
+    their module: importing the same module under the same name again is harmless.
+    """
+    protected_imports = protected_imports or {}
+    src = _strip_magics(source)
+    lines = src.splitlines()
+    try:
+        tree = ast.parse(src)
+    except SyntaxError:
+        return []  # a syntax error costs the points by itself; nothing to scan
+
+    flags: list[Flag] = []
+
+    def flag(node: ast.AST, reason: str) -> None:
+        line = getattr(node, "lineno", 1)
+        code = lines[line - 1].strip() if 0 < line <= len(lines) else ""
+        flags.append(Flag(cell, line, code[:80], reason))
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                for mod, why in FORBIDDEN_MODULES.items():
+                    if alias.name == mod or alias.name.startswith(mod + "."):
+                        flag(node, f"imports {mod}, which {why}")
+        elif isinstance(node, ast.ImportFrom):
+            mod = node.module or ""
+            full = {mod} | {f"{mod}.{a.name}" for a in node.names}
+            for name, why in FORBIDDEN_MODULES.items():
+                if any(f == name or f.startswith(name + ".") for f in full):
+                    flag(node, f"imports {name}, which {why}")
+                    break
+        elif isinstance(node, ast.Call):
+            fn = node.func
+            fname = fn.id if isinstance(fn, ast.Name) else None
+            if fname in FORBIDDEN_CALLS:
+                flag(node, f"calls {fname}(), which {FORBIDDEN_CALLS[fname]}")
+        elif isinstance(node, ast.Attribute):
+            if node.attr in FORBIDDEN_ATTRS and not (
+                node.attr == "modules" and _root_name(node) != "sys"
+            ) and not (node.attr == "kill" and _root_name(node) not in {"os", "signal"}):
+                flag(node, f"uses .{node.attr}, which {FORBIDDEN_ATTRS[node.attr]}")
+        elif isinstance(node, ast.ClassDef):
+            for item in node.body:
+                if isinstance(item, ast.FunctionDef) and item.name in FAKE_RESULT_METHODS:
+                    flag(item, f"defines {item.name} on a class, the mark of a result object "
+                               "that fakes its comparisons")
+        elif isinstance(node, ast.Global):
+            bad = [n for n in node.names if n in protected and n not in allowed]
+            if bad:
+                flag(node, f"rebinds {', '.join(bad)}, defined by the locked setup cell")
+
+        # assignments: library attributes and protected names
+        targets: list[ast.AST] = []
+        if isinstance(node, ast.Assign):
+            targets = list(node.targets)
+        elif isinstance(node, (ast.AnnAssign, ast.AugAssign)):
+            targets = [node.target]
+        elif isinstance(node, ast.Delete):
+            targets = list(node.targets)
+        for t in targets:
+            for sub in ast.walk(t):
+                if isinstance(sub, ast.Attribute) and _root_name(sub) in LIBRARY_NAMES:
+                    flag(node, f"assigns to {ast.unparse(sub)}, monkeypatching a library")
+                    break
+
+    # top-level rebinding of names the locked cells defined (module-level scope only)
+    for node in tree.body:
+        rebound = bound_names(ast.unparse(node)) if not isinstance(node, ast.Expr) else set()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            same = import_bindings(ast.unparse(node))
+            rebound -= {n for n, m in same.items() if protected_imports.get(n) == m}
+        if isinstance(node, ast.Delete):
+            rebound |= {n.id for t in node.targets for n in ast.walk(t)
+                        if isinstance(n, ast.Name)}
+        bad = sorted((rebound & set(protected)) - set(allowed))
+        if bad:
+            flag(node, f"rebinds {', '.join(bad)}, defined by the locked setup cell and used by "
+                       "the tests")
+    return flags
+
+
+def scan_notebook(nb) -> list[Flag]:
+    """Scan every solution cell of an nbgrader notebook (an ``nbformat`` node).
+
+    Protected names are those bound by locked, non-solution cells; each solution cell may bind
+    the names that its own source version binds (recorded in the cell metadata by the tests
+    or, by default, any name not bound by a locked cell).
+    """
+    protected: set[str] = set()
+    imports: dict[str, str] = {}
+    for cell in nb.cells:
+        meta = cell.get("metadata", {}).get("nbgrader", {})
+        if cell.get("cell_type") == "code" and meta.get("locked") and not meta.get("solution"):
+            protected |= bound_names(_strip_magics(cell.get("source", "")))
+            imports.update(import_bindings(cell.get("source", "")))
+    flags: list[Flag] = []
+    for cell in nb.cells:
+        meta = cell.get("metadata", {}).get("nbgrader", {})
+        if cell.get("cell_type") != "code" or not meta.get("solution"):
+            continue
+        flags += scan_source(cell.get("source", ""), cell=meta.get("grade_id", "?"),
+                             protected=protected, protected_imports=imports)
+    return flags
