@@ -1,0 +1,68 @@
+"""nbgrader configuration for the rl101 course (instructor side).
+
+Every nbgrader command run from this directory (or given ``--config`` with this file) uses it,
+and so does ``rl101 grade``. Paths are computed from this file's location, so the course works
+from any checkout. The gradebook is SQLite (``gradebook.db`` here): fine for one grader at a
+time, not for several concurrent graders (use PostgreSQL via ``c.CourseDirectory.db_url`` then).
+"""
+
+import os
+from pathlib import Path
+
+from nbconvert.preprocessors import ClearMetadataPreprocessor, CSSHTMLHeaderPreprocessor
+from nbgrader.preprocessors import (
+    AssignLatePenalties,
+    CheckCellMetadata,
+    ClearOutput,
+    DeduplicateIds,
+    GetGrades,
+    IgnorePattern,
+    LimitOutput,
+    OverwriteCells,
+    OverwriteKernelspec,
+    SaveAutoGrades,
+)
+
+from rl101.nbgrader_ext import IntegrityScan, ResilientExecute, RestoreCells, StripHidden
+
+c = get_config()  # noqa: F821 - provided by traitlets when nbgrader loads this file
+
+ROOT = Path(__file__).resolve().parent
+
+c.CourseDirectory.root = str(ROOT)
+c.CourseDirectory.course_id = "rl101"
+c.CourseDirectory.db_url = os.environ.get("RL101_DB_URL", f"sqlite:///{ROOT / 'gradebook.db'}")
+c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", ".DS_Store"]
+
+# -- execution: per-cell time limit, robust to dying kernels ---------------------------------
+c.Execute.timeout = int(os.environ.get("RL101_CELL_TIMEOUT", "60"))
+c.Execute.interrupt_on_timeout = True
+c.ResilientExecute.max_kernel_deaths = 5
+
+# -- autograde: restore deleted cells, survive dead kernels, scan for cheats -------------------
+c.Autograde.sanitize_preprocessors = [
+    RestoreCells,
+    ClearOutput,
+    DeduplicateIds,
+    OverwriteKernelspec,
+    OverwriteCells,
+    CheckCellMetadata,
+]
+c.Autograde.autograde_preprocessors = [
+    ResilientExecute,
+    IgnorePattern,
+    ClearMetadataPreprocessor,
+    LimitOutput,
+    IntegrityScan,
+    SaveAutoGrades,
+    AssignLatePenalties,
+    CheckCellMetadata,
+]
+c.ClearMetadataPreprocessor.preserve_nb_metadata_mask = {("language_info", "name"), ("rl101",)}
+
+# -- feedback: never hand hidden tests to students ---------------------------------------------
+c.GenerateFeedback.preprocessors = [GetGrades, CSSHTMLHeaderPreprocessor, StripHidden]
+
+# -- the student version ------------------------------------------------------------------------
+c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE\nraise NotImplementedError()"}
+c.ClearSolutions.text_stub = "YOUR ANSWER HERE"

@@ -1,0 +1,223 @@
+"""``rl101 grade ASSIGNMENT``: auto-grade every submission, robustly, and report.
+
+For each ``course/submitted/<student>/<assignment>/``:
+
+1. the notebook is checked before nbgrader sees it (valid JSON, valid nbformat); a broken file
+   is reported and scored 0 without touching the others;
+2. ``nbgrader autograde ASSIGNMENT --student S --force`` runs in its own process, with a
+   wall-clock limit per submission, so an infinite loop, a memory bomb or a dying kernel in one
+   submission can neither stop nor corrupt the grading of the others (nbgrader's own cell time
+   limit, the sandbox's memory limit and :class:`rl101.nbgrader_ext.ResilientExecute` act
+   inside);
+3. the result is read back from the gradebook and the autograded notebook: score, cells that
+   timed out, cells with errors, dead kernels, restored cells and integrity flags.
+
+Then ``nbgrader generate_feedback`` writes the feedback (hidden tests stripped) and the grades go
+to ``course/grades-ASSIGNMENT.csv``. Re-running is idempotent: every step overwrites.
+``--jobs N`` grades N submissions at once (SQLite serialises the short gradebook writes; the
+per-submission retry covers a "database is locked").
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import nbformat
+from tqdm.auto import tqdm
+
+from rl101.pipeline import nbgrader, repo_root
+
+
+@dataclass
+class Result:
+    student: str
+    score: float = 0.0
+    max_score: float = 0.0
+    timeouts: int = 0
+    errors: int = 0
+    dead_kernels: int = 0
+    flags: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def status(self) -> str:
+        if self.problems:
+            return "problem"
+        return "flagged" if self.flags else "ok"
+
+
+def check_notebook(path: Path) -> str | None:
+    """Why ``path`` cannot be graded, or ``None`` if it can."""
+    try:
+        raw = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        return "the notebook is not UTF-8 text"
+    try:
+        json.loads(raw)
+    except json.JSONDecodeError as exc:
+        return f"the notebook is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+    try:
+        nb = nbformat.reads(raw, as_version=4)
+        nbformat.validate(nb)
+    except Exception as exc:  # noqa: BLE001 - any malformed notebook
+        return f"the notebook is not a valid Jupyter notebook ({type(exc).__name__}: {exc})"[:300]
+    return None
+
+
+def _read_back(root: Path, assignment: str, res: Result) -> None:
+    from nbgrader.api import Gradebook, MissingEntry
+
+    course = root / "course"
+    db_url = _db_url(root)
+    with Gradebook(db_url) as gb:
+        try:
+            sub = gb.find_submission(assignment, res.student)
+        except MissingEntry:
+            res.problems.append("no grades recorded")
+            return
+        res.score, res.max_score = float(sub.score), float(sub.max_score)
+    for nb_path in (course / "autograded" / res.student / assignment).glob("*.ipynb"):
+        nb = nbformat.read(nb_path, as_version=4)
+        info = nb.metadata.get("rl101", {})
+        res.flags += [f"{f['cell']}:{f['line']} {f['reason']}" for f in info.get("integrity", [])]
+        res.dead_kernels += len(info.get("killed_cells", {}))
+        for cell in nb.cells:
+            for out in cell.get("outputs", []):
+                if out.get("output_type") != "error":
+                    continue
+                if out.get("ename") == "CellTimeoutError":
+                    res.timeouts += 1
+                else:
+                    res.errors += 1
+        if info.get("restored_cells"):
+            res.flags.append(f"deleted cells restored: {', '.join(info['restored_cells'])}")
+
+
+def _db_url(root: Path) -> str:
+    import os
+
+    return os.environ.get("RL101_DB_URL", f"sqlite:///{root / 'course' / 'gradebook.db'}")
+
+
+def grade_one(root: Path, assignment: str, student: str, *, timeout: float) -> Result:
+    res = Result(student)
+    t0 = time.perf_counter()
+    folder = root / "course" / "submitted" / student / assignment
+    expected = assignment + ".ipynb"
+    nb_path = folder / expected
+    if not nb_path.exists():
+        found = sorted(p.name for p in folder.glob("*.ipynb"))
+        res.problems.append(f"no {expected} in the submission (found {found or 'nothing'})")
+    else:
+        why = check_notebook(nb_path)
+        if why:
+            res.problems.append(why)
+    if res.problems:
+        # make sure the gradebook knows this student got nothing, and drop stale results
+        _zero(root, assignment, student, res)
+        res.seconds = time.perf_counter() - t0
+        return res
+    for attempt in range(3):
+        try:
+            proc = nbgrader(root, "autograde", assignment, "--student", student, "--force",
+                            "--log-level=WARN", check=False, timeout=timeout)
+        except Exception as exc:  # noqa: BLE001 - subprocess timeout
+            res.problems.append(f"autograde stopped after {timeout:.0f} s ({type(exc).__name__})")
+            break
+        if proc.returncode == 0:
+            break
+        if "database is locked" in proc.stderr and attempt < 2:
+            time.sleep(1 + attempt)
+            continue
+        tail = [ln for ln in proc.stderr.splitlines() if "ERROR" in ln or "Error" in ln][-3:]
+        res.problems.append("autograde failed: " + (" | ".join(tail) or proc.stderr[-300:]))
+        break
+    _read_back(root, assignment, res)
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def _zero(root: Path, assignment: str, student: str, res: Result) -> None:
+    from nbgrader.api import Gradebook, MissingEntry
+
+    with Gradebook(_db_url(root)) as gb:
+        try:
+            a = gb.find_assignment(assignment)
+        except MissingEntry:
+            return
+        res.max_score = float(a.max_score)
+        gb.update_or_create_student(student)
+        try:
+            gb.remove_submission(assignment, student)
+        except MissingEntry:
+            pass
+
+
+def grade(assignment: str, *, root: Path | None = None, jobs: int = 1, timeout: float = 900,
+          feedback: bool = True, students: list[str] | None = None,
+          progress: bool = True) -> list[Result]:
+    """Grade every submission of ``assignment``; returns one :class:`Result` per student."""
+    root = root or repo_root()
+    course = root / "course"
+    if not (course / "source" / assignment / f"{assignment}.ipynb").exists():
+        raise SystemExit(f"rl101 grade: no assignment {assignment!r} in {course / 'source'}")
+    # the gradebook must know the assignment and its cells (idempotent)
+    nbgrader(root, "generate_assignment", assignment, "--force", "--log-level=WARN")
+    sub_root = course / "submitted"
+    found = sorted(p.parent.name for p in sub_root.glob(f"*/{assignment}") if p.is_dir())
+    students = students or found
+    results: list[Result] = []
+    bar = tqdm(total=len(students), desc=f"grading {assignment}", unit="submission",
+               disable=not progress)
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        futures = {pool.submit(grade_one, root, assignment, s, timeout=timeout): s
+                   for s in students}
+        for fut in as_completed(futures):
+            try:
+                results.append(fut.result())
+            except Exception as exc:  # noqa: BLE001 - never stop the batch
+                results.append(Result(futures[fut], problems=[f"grader error: {exc}"]))
+            bar.update(1)
+    bar.close()
+    results.sort(key=lambda r: r.student)
+    if feedback and any(not r.problems for r in results):
+        proc = nbgrader(root, "generate_feedback", assignment, "--force", "--log-level=ERROR",
+                        check=False)
+        if proc.returncode != 0:
+            print("rl101 grade: generate_feedback reported problems:\n" + proc.stderr[-2000:])
+    write_csv(course / f"grades-{assignment}.csv", assignment, results)
+    return results
+
+
+def write_csv(path: Path, assignment: str, results: list[Result]) -> None:
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["assignment", "student", "score", "max_score", "timeouts", "errors",
+                    "dead_kernels", "integrity_flags", "problems"])
+        for r in results:
+            w.writerow([assignment, r.student, f"{r.score:g}", f"{r.max_score:g}", r.timeouts,
+                        r.errors, r.dead_kernels, " | ".join(r.flags), " | ".join(r.problems)])
+
+
+def summary_table(results: list[Result]) -> str:
+    head = ["student", "score", "timeouts", "errors", "dead kernels", "integrity flags",
+            "problems", "time"]
+    rows = [[r.student, f"{r.score:g} / {r.max_score:g}", str(r.timeouts), str(r.errors),
+             str(r.dead_kernels), "; ".join(r.flags)[:70] or "-",
+             "; ".join(r.problems)[:70] or "-", f"{r.seconds:.1f} s"] for r in results]
+    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h)
+              for i, h in enumerate(head)]
+    line = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
+    out = [line(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    out += [line(r) for r in rows]
+    return "\n".join(out)
+
+
+def as_dicts(results: list[Result]) -> list[dict]:
+    return [asdict(r) | {"status": r.status} for r in results]

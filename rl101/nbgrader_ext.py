@@ -1,0 +1,246 @@
+"""nbgrader preprocessors that make auto-grading robust and fair.
+
+They are switched on in ``course/nbgrader_config.py``, so the plain nbgrader commands
+(``nbgrader autograde``, ``generate_feedback``, the formgrader) use them as well as
+``rl101 grade``:
+
+* :class:`RestoreCells` (autograde, sanitising stage): puts back locked and test cells that a
+  student deleted, from the gradebook, and demotes cells whose ``grade_id`` the gradebook does
+  not know (renamed cells) to plain cells, so nothing falls to manual grading by accident.
+* :class:`ResilientExecute` (autograde): nbgrader's ``Execute`` that survives a kernel which
+  dies (``os._exit``, a segfault, the memory limit) or stops answering: the offending cell gets
+  an error output, the kernel is restarted and the notebook re-run without that cell, so every
+  other exercise is still graded.
+* :class:`IntegrityScan` (autograde, after execution): runs :mod:`rl101.integrity` on the
+  solution cells; each flag gives the matching test cells (``test_<grade_id>...``) an error
+  output, hence zero points, and is recorded in the notebook metadata under ``rl101``.
+* :class:`StripHidden` (feedback): removes ``### BEGIN HIDDEN TESTS`` blocks, reduces
+  tracebacks to their last line and drops any output that quotes a hidden-test line, so the
+  feedback handed to students contains no hidden test.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+from nbclient.exceptions import DeadKernelError
+from nbformat.notebooknode import NotebookNode, from_dict
+from nbgrader.api import Gradebook, MissingEntry
+from nbgrader.preprocessors import Execute, NbGraderPreprocessor
+from nbgrader.preprocessors.execute import UnresponsiveKernelError
+from traitlets import Integer, Unicode
+
+from rl101.integrity import scan_notebook
+
+BEGIN_HIDDEN = "### BEGIN HIDDEN TESTS"
+END_HIDDEN = "### END HIDDEN TESTS"
+
+
+def _meta(cell) -> dict:
+    return cell.get("metadata", {}).get("nbgrader", {}) or {}
+
+
+def _rl101_meta(nb) -> dict:
+    return nb.metadata.setdefault("rl101", {})
+
+
+def error_output(ename: str, evalue: str) -> NotebookNode:
+    return from_dict({"output_type": "error", "ename": ename, "evalue": evalue,
+                      "traceback": [f"{ename}: {evalue}"]})
+
+
+class RestoreCells(NbGraderPreprocessor):
+    """Restore deleted locked/test cells and neutralise renamed ones (see module docs)."""
+
+    def preprocess(self, nb, resources):
+        notebook_id = resources["nbgrader"]["notebook"]
+        assignment_id = resources["nbgrader"]["assignment"]
+        db_url = resources["nbgrader"]["db_url"]
+        with Gradebook(db_url) as gb:
+            try:
+                notebook = gb.find_notebook(notebook_id, assignment_id)
+            except MissingEntry:
+                return nb, resources
+            source_cells = sorted(notebook.source_cells, key=lambda c: c.id)
+            grade = {c.name: c for c in notebook.grade_cells}
+            solution = {c.name for c in notebook.solution_cells}
+            known = [c.name for c in source_cells]
+            restored, demoted = [], []
+            present = {}
+            for i, cell in enumerate(nb.cells):
+                gid = _meta(cell).get("grade_id")
+                if gid is not None and gid not in present:
+                    present[gid] = i
+            # cells with metadata the gradebook does not know: plain cells from now on
+            for cell in nb.cells:
+                meta = _meta(cell)
+                gid = meta.get("grade_id")
+                if gid is not None and gid not in known:
+                    demoted.append(gid)
+                    cell.metadata.pop("nbgrader", None)
+            # deleted cells that carry points or are locked: put them back after their
+            # predecessor in the source order
+            order = {name: k for k, name in enumerate(known)}
+            for sc in source_cells:
+                if sc.name in present or sc.name in solution and sc.name not in grade:
+                    continue
+                if not (sc.locked or sc.name in grade):
+                    continue
+                meta = {"grade_id": sc.name, "locked": bool(sc.locked),
+                        "solution": sc.name in solution, "grade": sc.name in grade,
+                        "schema_version": 3}
+                if sc.name in grade:
+                    meta["points"] = grade[sc.name].max_score
+                new = from_dict({"cell_type": sc.cell_type, "source": sc.source,
+                                 "metadata": {"nbgrader": meta}})
+                if sc.cell_type == "code":
+                    new.update(outputs=[], execution_count=None)
+                # position: after the nearest earlier source cell that is present
+                pos = 0
+                for name in known[: order[sc.name]][::-1]:
+                    idx = next((i for i, c in enumerate(nb.cells)
+                                if _meta(c).get("grade_id") == name), None)
+                    if idx is not None:
+                        pos = idx + 1
+                        break
+                nb.cells.insert(pos, new)
+                restored.append(sc.name)
+        if restored or demoted:
+            self.log.warning("restored deleted cells %s; demoted unknown cells %s",
+                             restored, demoted)
+            info = _rl101_meta(nb)
+            info["restored_cells"] = restored
+            info["unknown_cells"] = demoted
+        return nb, resources
+
+
+class ResilientExecute(Execute):
+    """nbgrader's Execute, but a cell that kills the kernel costs only that cell."""
+
+    max_kernel_deaths = Integer(
+        5, help="How many dead or unresponsive kernels to survive per notebook before giving up"
+    ).tag(config=True)
+
+    def preprocess(self, nb, resources=None, km=None):
+        original = copy.deepcopy(nb)
+        killed: dict[int, str] = {}
+        for _attempt in range(self.max_kernel_deaths + 1):
+            self._killed = killed
+            self._current = None
+            work = copy.deepcopy(original)
+            try:
+                out, res = super().preprocess(work, resources, km)
+            except (DeadKernelError, UnresponsiveKernelError) as exc:
+                idx = self._current
+                if idx is None or idx in killed:
+                    raise
+                reason = ("the kernel died while running this cell (os._exit, a crash, or the "
+                          "memory limit)" if isinstance(exc, DeadKernelError) else
+                          "the kernel stopped responding while running this cell (an infinite "
+                          "loop that ignores interrupts?)")
+                self.log.warning("cell %d: %s; restarting and skipping it", idx, reason)
+                killed[idx] = reason
+                continue
+            if killed:
+                info = _rl101_meta(out)
+                info["killed_cells"] = {str(k): v for k, v in killed.items()}
+            return out, res
+        raise DeadKernelError(f"the kernel died {len(killed)} times; giving up on this notebook")
+
+    def preprocess_cell(self, cell, resources, index):
+        self._current = index
+        if index in getattr(self, "_killed", {}):
+            cell.outputs = [error_output(
+                "KernelDied",
+                self._killed[index] + "; the cell was skipped and the rest of the notebook "
+                "re-run in a fresh kernel",
+            )]
+            return cell, resources
+        return super().preprocess_cell(cell, resources, index)
+
+
+class IntegrityScan(NbGraderPreprocessor):
+    """Zero the exercises whose solution cells fail the :mod:`rl101.integrity` scan."""
+
+    def preprocess(self, nb, resources):
+        flags = scan_notebook(nb)
+        info = _rl101_meta(nb)
+        info["integrity"] = [
+            {"cell": f.cell, "line": f.line, "code": f.code, "reason": f.reason} for f in flags
+        ]
+        flagged = {f.cell for f in flags}
+        if not flagged:
+            return nb, resources
+        by_cell: dict[str, list[str]] = {}
+        for f in flags:
+            by_cell.setdefault(f.cell, []).append(str(f))
+        for cell in nb.cells:
+            meta = _meta(cell)
+            gid = meta.get("grade_id", "")
+            if cell.cell_type != "code" or not meta.get("grade") or meta.get("solution"):
+                continue
+            hits = [s for s in flagged if gid == f"test_{s}" or gid.startswith(f"test_{s}_")]
+            if hits:
+                text = "; ".join(m for s in hits for m in by_cell[s])
+                cell.outputs.append(error_output(
+                    "IntegrityFlag",
+                    f"zero points for this exercise: {text}. If this is a mistake, ask your "
+                    "instructor for a manual review.",
+                ))
+        self.log.warning("integrity flags: %s", [str(f) for f in flags])
+        return nb, resources
+
+
+def hidden_lines(source: str) -> list[str]:
+    """The lines inside ``### BEGIN/END HIDDEN TESTS`` blocks of a cell source."""
+    out, inside = [], False
+    for line in source.splitlines():
+        if BEGIN_HIDDEN in line:
+            inside = True
+        elif END_HIDDEN in line:
+            inside = False
+        elif inside:
+            out.append(line)
+    return out
+
+
+def strip_hidden(source: str) -> str:
+    """Cell source without its hidden-test blocks (and without the markers)."""
+    keep, inside = [], False
+    for line in source.splitlines():
+        if BEGIN_HIDDEN in line:
+            inside = True
+            continue
+        if END_HIDDEN in line:
+            inside = False
+            continue
+        if not inside:
+            keep.append(line)
+    return "\n".join(keep)
+
+
+class StripHidden(NbGraderPreprocessor):
+    """Remove every trace of hidden tests from a notebook before it becomes feedback."""
+
+    replacement = Unicode("[output removed: it quoted hidden test code]").tag(config=True)
+
+    def preprocess(self, nb, resources):
+        secret = set()
+        for cell in nb.cells:
+            secret |= {ln.strip() for ln in hidden_lines(cell.get("source", ""))
+                       if len(ln.strip()) >= 12}
+        for cell in nb.cells:
+            if BEGIN_HIDDEN in cell.get("source", ""):
+                cell.source = strip_hidden(cell.source)
+            for out in cell.get("outputs", []):
+                if out.get("output_type") == "error":
+                    out["traceback"] = [f"{out.get('ename', 'Error')}: {out.get('evalue', '')}"]
+                text = json.dumps(out)
+                if any(s in text for s in secret):
+                    cell.outputs = [from_dict({"output_type": "stream", "name": "stdout",
+                                               "text": self.replacement})] if out.get(
+                        "output_type") != "error" else [error_output(
+                            out.get("ename", "Error"), self.replacement)]
+                    break
+        return nb, resources
