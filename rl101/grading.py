@@ -47,6 +47,10 @@ __all__ = [
     "no_reference",
     "assert_pristine",
     "snapshot",
+    "call",
+    "likely",
+    "check_choice",
+    "REFERENCE_MODULES",
 ]
 
 # -- functions captured before any student code runs ----------------------------------------
@@ -211,6 +215,27 @@ def check_true(condition: Any, message: str) -> None:
         raise GradingError(message)
 
 
+def check_choice(answer: Any, options: Sequence[str], correct: str | None = None, *,
+                 name: str = "your answer", hint: str | None = None) -> None:
+    """A multiple-choice answer: a letter among ``options``; with ``correct``, the right one.
+
+    Visible tests call it without ``correct`` (is the answer well-formed?); the hidden test
+    passes the right letter.
+    """
+    if not _isinstance(answer, _str) or _type(answer) is not _str:
+        raise GradingError(f"{name} should be a string such as {options[0]!r}; got "
+                           f"{_type(answer).__name__}")
+    a = _str.strip(_str.lower(answer))
+    opts = [_str.lower(o) for o in options]
+    if a not in opts:
+        raise GradingError(f"{name} = {answer!r} is not one of {', '.join(options)}")
+    if correct is not None and a != _str.lower(correct):
+        msg = f"{name} = {answer!r} is not the right choice."
+        if hint:
+            msg += " " + hint
+        raise GradingError(msg)
+
+
 # -------------------------------------------------------------------------------------------
 # delegation guard
 # -------------------------------------------------------------------------------------------
@@ -274,6 +299,88 @@ def no_reference(*targets: str):
     finally:
         for f, code in saved:
             f.__code__ = code
+
+
+#: rl101 modules whose algorithms exercises ask students to write themselves
+REFERENCE_MODULES = ("rl101.dp", "rl101.lp", "rl101.mc", "rl101.td", "rl101.control",
+                     "rl101.traces", "rl101.fa", "rl101.dqn", "rl101.pg", "rl101.ac",
+                     "rl101.alphazero")
+
+
+def _copy_arg(a):
+    if _isinstance(a, _ndarray):
+        return a.copy()
+    if _isinstance(a, (list, dict)):
+        import copy as _copy
+
+        return _copy.deepcopy(a)
+    return a
+
+
+def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
+    """Call the student's ``fn`` the way every test cell should.
+
+    * array arguments are copied, so an in-place update cannot corrupt the test's data;
+    * rl101's reference implementations (:data:`REFERENCE_MODULES`, or ``forbid``) raise while
+      ``fn`` runs (see :func:`no_reference`);
+    * what ``fn`` prints to stderr (warnings, progress bars) is captured: nbgrader would
+      otherwise count any stderr output in a test cell as a failure.
+
+    An exception inside ``fn`` propagates, chained to a message naming the function.
+    """
+    import io
+    import warnings
+    from contextlib import redirect_stderr
+
+    if not callable(fn):
+        raise GradingError(f"{fn!r} is not a function: did you overwrite its name?")
+    import importlib.util
+
+    targets = []
+    for m in forbid if forbid is not None else REFERENCE_MODULES:
+        if m not in _sys.modules:
+            try:
+                if importlib.util.find_spec(m) is not None:  # a module not imported yet
+                    __import__(m)
+            except (ImportError, ValueError):
+                pass
+        if m in _sys.modules:
+            targets.append(m)
+            continue
+        parent, _, leaf = m.rpartition(".")
+        if parent in _sys.modules and hasattr(_sys.modules[parent], leaf):
+            targets.append(m)
+    args = tuple(_copy_arg(a) for a in args)
+    kwargs = {k: _copy_arg(v) for k, v in kwargs.items()}
+    name = getattr(fn, "__name__", "your function")
+    with no_reference(*targets), redirect_stderr(io.StringIO()), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return fn(*args, **kwargs)
+        except RuntimeError as exc:
+            if "must not call rl101's reference implementation" in _str(exc):
+                raise GradingError(
+                    f"{name} called rl101's reference implementation; this exercise asks "
+                    "for your own code") from None
+            raise
+
+
+def likely(mistakes: dict[str, Any], *, atol: float = 1e-6) -> Callable[[Any, Any], str | None]:
+    """A ``hint`` for :func:`check_close`: names the mistake whose output the answer matches.
+
+    ``mistakes`` maps a diagnosis ("is gamma applied to the next state's value?") to what that
+    mistake would have produced, computed by the test from the reference.
+    """
+    def hint(actual, expected):
+        a = as_array(actual).ravel().tolist()
+        for label, wrong in mistakes.items():
+            w = _array(wrong, dtype=_float64).ravel().tolist()
+            if _len(w) == _len(a) and all(_abs(x - y) <= atol + 1e-6 * _abs(y)
+                                           for x, y in _zip(a, w)):
+                return f"Your output matches a common mistake: {label}"
+        return None
+
+    return hint
 
 
 # -------------------------------------------------------------------------------------------

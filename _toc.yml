@@ -1,0 +1,20 @@
+# Chapter order = lecture order. Each chapter: a prose page in book/ and, as its section, the
+# exercise notebook generated from course/source by nbgrader (book/exercises/ is generated).
+format: jb-book
+root: book/intro
+parts:
+  - caption: Planning with a known model
+    numbered: true
+    chapters:
+      - file: book/01-mdps
+        sections:
+          - file: book/exercises/01-mdps
+      - file: book/02-policy-evaluation
+        sections:
+          - file: book/exercises/02-policy-evaluation
+      - file: book/03-policy-iteration
+        sections:
+          - file: book/exercises/03-policy-iteration
+  - caption: For instructors
+    chapters:
+      - file: book/instructor-guide
