@@ -1,0 +1,141 @@
+"""The lecture decks' environments, as :class:`~rl101.mdp.MDP` objects and Gymnasium envs.
+
+MDP factories (the public API contract):
+
+* :func:`little_mdp` -- the first deck's 3-state MDP, ``gamma = 0.9``;
+* :func:`dice21` -- "21 with a dice", ``gamma = 1``;
+* :func:`gridworld` -- a gridworld from a preset name (:data:`PRESETS`: ``"book"``,
+  ``"maze"``, ``"mouse"``, ``"worked"``, ``"cliff"``) or a text layout.
+
+Gridworld actions, one order everywhere: ``UP = 0`` (N), ``RIGHT = 1`` (E), ``DOWN = 2`` (S),
+``LEFT = 3`` (W); ``ACTIONS = ("N", "E", "S", "W")``.
+
+Environments: :class:`TabularEnv` wraps any MDP (:func:`make_env`), exposing Gymnasium's
+toy-text table ``env.P[s][a] -> [(prob, s2, reward, terminated)]``. Importing this package
+registers
+
+====================================  =============================================
+id                                    environment
+====================================  =============================================
+``rl101/LittleMDP-v0``                :func:`little_mdp` (100 steps per episode)
+``rl101/Dice21-v0``                   :func:`dice21`
+``rl101/GridWorld-v0``                :func:`gridworld` (kwargs: ``layout``, ...)
+``rl101/BookGrid-v0``                 ``gridworld("book")``
+``rl101/Maze-v0``                     ``gridworld("maze")``
+``rl101/MouseCheeseCat-v0``           ``gridworld("mouse")``
+``rl101/WorkedGrid-v0``               ``gridworld("worked")``
+``rl101/CliffWalking-v0``             ``gridworld("cliff")``
+====================================  =============================================
+
+``gym.make("rl101/BookGrid-v0")`` needs ``import rl101.envs`` first (or the id
+``"rl101.envs:rl101/BookGrid-v0"``). Behind ``gym.make``'s wrappers, read the table as
+``env.unwrapped.P``.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from rl101.envs.classic import ROLL, STOP, Dice21Env, LittleMDPEnv, dice21, little_mdp
+from rl101.envs.gridworld import (
+    ACTION_NAMES,
+    ACTIONS,
+    ARROWS,
+    CLIFF,
+    DEFAULT_REWARDS,
+    DOWN,
+    EAST,
+    FREE,
+    LEFT,
+    MOVES,
+    NORTH,
+    PRESETS,
+    RIGHT,
+    SOUTH,
+    START,
+    UP,
+    WALL,
+    WEST,
+    GridMDP,
+    GridPreset,
+    GridWorldEnv,
+    grid_values_to_array,
+    gridworld,
+    policy_arrows,
+)
+from rl101.envs.tabular import TabularEnv, make_env, transition_table
+
+__all__ = [
+    "ACTIONS",
+    "ACTION_NAMES",
+    "ARROWS",
+    "CLIFF",
+    "DEFAULT_REWARDS",
+    "DOWN",
+    "EAST",
+    "ENV_IDS",
+    "FREE",
+    "LEFT",
+    "MOVES",
+    "NORTH",
+    "PRESETS",
+    "RIGHT",
+    "ROLL",
+    "SOUTH",
+    "START",
+    "STOP",
+    "UP",
+    "WALL",
+    "WEST",
+    "Dice21Env",
+    "GridMDP",
+    "GridPreset",
+    "GridWorldEnv",
+    "LittleMDPEnv",
+    "TabularEnv",
+    "dice21",
+    "grid_values_to_array",
+    "gridworld",
+    "little_mdp",
+    "make_env",
+    "policy_arrows",
+    "transition_table",
+]
+
+_GRID = "rl101.envs.gridworld:GridWorldEnv"
+
+#: Every id this package registers -> the ``gymnasium.register`` arguments.
+ENV_IDS: dict[str, dict] = {
+    "rl101/LittleMDP-v0": {
+        "entry_point": "rl101.envs.classic:LittleMDPEnv", "max_episode_steps": 100,
+    },
+    "rl101/Dice21-v0": {"entry_point": "rl101.envs.classic:Dice21Env"},
+    "rl101/GridWorld-v0": {
+        "entry_point": _GRID, "kwargs": {"layout": "book"}, "max_episode_steps": 1000,
+    },
+    **{
+        f"rl101/{name}-v0": {
+            "entry_point": _GRID,
+            "kwargs": {"layout": preset},
+            "max_episode_steps": PRESETS[preset].max_episode_steps,
+        }
+        for name, preset in [
+            ("BookGrid", "book"),
+            ("Maze", "maze"),
+            ("MouseCheeseCat", "mouse"),
+            ("WorkedGrid", "worked"),
+            ("CliffWalking", "cliff"),
+        ]
+    },
+}
+
+
+def _register_all() -> None:
+    """Register :data:`ENV_IDS` with Gymnasium, skipping ids already registered (a module
+    reload or a second import must not warn about re-registration)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, **kwargs)
+
+
+_register_all()
