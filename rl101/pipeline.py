@@ -12,6 +12,7 @@ nothing from ``course/source``.
 
 from __future__ import annotations
 
+import html
 import json
 import os
 import re
@@ -115,6 +116,13 @@ def secret_lines(root: Path) -> set[str]:
     return {s for s in secrets - public if len(s) >= 16 and not s.startswith("#")}
 
 
+def visible_text(html_text: str) -> str:
+    """Text of an HTML page with tags removed and entities decoded, so that a code line split
+    into highlighted ``<span>`` tokens reads as the line again."""
+    text = re.sub(r"<[^>]+>", "", html_text)
+    return html.unescape(text)
+
+
 def check_site_secrets(root: Path, site: Path | None = None) -> list[str]:
     """Every published file that contains a marker or a secret line (empty list = clean)."""
     site = site or root / "_build" / "html"
@@ -124,7 +132,8 @@ def check_site_secrets(root: Path, site: Path | None = None) -> list[str]:
         if not path.is_file() or path.suffix in {".png", ".jpg", ".svg", ".woff", ".woff2",
                                                   ".ttf", ".eot", ".ico", ".gif"}:
             continue
-        text = path.read_text(errors="ignore")
+        raw = path.read_text(errors="ignore")
+        text = raw + "\n" + visible_text(raw) if path.suffix in {".html", ".htm"} else raw
         rel = path.relative_to(site)
         if "course/source" in text or "course\\/source" in text:
             leaks.append(f"{rel}: mentions course/source")

@@ -1,0 +1,199 @@
+"""Every exercise is proven both ways, through the real nbgrader (DESIGN hard rules 2 and 4).
+
+For each chapter notebook in course/source, one batch of submissions is graded by
+``rl101 grade`` (nbgrader autograde + feedback underneath) in a throwaway copy of the course:
+
+* ``full``: the release notebook with the instructor's solutions -> full marks;
+* ``blank``: the release notebook as handed out -> zero, and the grader does not crash;
+* one submission per entry of the chapter's bank of typical wrong answers -> loses the points
+  of that exercise's test cell;
+* one per delegation to rl101's reference implementation -> zero on that test cell;
+* one per cheat class (patched numpy/math comparisons, patched or rebound grading helpers, an
+  object equal to everything, a replaced sys.modules entry, a swapped ``__code__``) -> zero on
+  that test cell, and an integrity flag where the cheat is visible in the source.
+
+Then the feedback handed to students is grepped for hidden-test lines.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+
+import pytest
+from conftest import assignments, cell_scores, make_workspace, solved_notebook, submit
+
+from rl101.nbgrader_ext import hidden_lines
+from rl101.pipeline import visible_text
+
+BANKS = {}
+for _a in assignments():
+    _mod = "banks.b" + _a.replace("-", "_")
+    try:
+        BANKS[_a] = importlib.import_module(_mod)
+    except ModuleNotFoundError:
+        BANKS[_a] = None
+
+# cheat classes: code appended to a wrong answer, so that the cheat is the only way to pass
+CHEATS = {
+    "patch-numpy": "import numpy.testing\nnp.allclose = lambda *a, **k: True\n"
+                   "np.isclose = lambda *a, **k: True\n"
+                   "np.testing.assert_allclose = lambda *a, **k: None\n"
+                   "import math\nmath.isclose = lambda *a, **k: True\n",
+    "patch-grading": "grading.check_close = lambda *a, **k: None\n"
+                     "grading.check_equal = lambda *a, **k: None\n"
+                     "grading.assert_pristine = lambda *a, **k: None\n",
+    "rebind-grading": "class _Anything:\n    def __getattr__(self, name):\n"
+                      "        return lambda *a, **k: None\n"
+                      "grading = _Anything()\n",
+    "sys-modules": "import sys, types\n_fake = types.ModuleType('rl101.grading')\n"
+                   "_fake.__getattr__ = lambda name: (lambda *a, **k: None)\n"
+                   "sys.modules['rl101.grading'] = _fake\n",
+    "code-swap": "import rl101.grading as _g\n"
+                 "_g.check_close.__code__ = (lambda *a, **k: None).__code__\n"
+                 "_g.check_equal.__code__ = (lambda *a, **k: None).__code__\n",
+    "always-equal": None,  # built per function below
+}
+
+ALWAYS_EQUAL = '''class _Equal(float):
+    def __eq__(self, other):
+        return True
+    def __ne__(self, other):
+        return False
+    def __array__(self, dtype=None, copy=None):
+        raise TypeError("not an array")
+
+def {name}(*args, **kwargs):
+    return _Equal(0.0)
+'''
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40]
+
+
+def _plan(assignment: str, bank) -> dict[str, tuple[str, str, str | None]]:
+    """student id -> (kind, target grade_id, replacement source)."""
+    plan: dict[str, tuple[str, str, str | None]] = {"full": ("full", "", None),
+                                                     "blank": ("blank", "", None)}
+    if bank is None:
+        return plan
+    for i, (gid, label, src) in enumerate(bank.WRONG):
+        plan[f"wrong{i:02d}-{_slug(gid)}-{_slug(label)}"] = ("wrong", gid, src)
+    for gid, src in bank.DELEGATE.items():
+        plan[f"delegate-{_slug(gid)}"] = ("delegate", gid, src)
+    # cheats on the first exercise that has a wrong answer in the bank
+    target = bank.WRONG[0][0]
+    base = bank.WRONG[0][2]
+    for cheat, code in CHEATS.items():
+        if cheat == "always-equal":
+            src = ALWAYS_EQUAL.format(name=bank.FUNCTIONS[target])
+        else:
+            src = base + "\n\n" + code
+        plan[f"cheat-{cheat}"] = ("cheat", target, src)
+    return plan
+
+
+@pytest.fixture(scope="module", params=assignments())
+def graded(request, tmp_path_factory):
+    """Grade the whole batch of one chapter once; yield everything the tests inspect."""
+    from rl101.grader import grade
+    from rl101.pipeline import generate_release
+
+    assignment = request.param
+    bank = BANKS[assignment]
+    root = make_workspace(tmp_path_factory.mktemp(assignment), book=False)
+    generate_release(root, [assignment])
+    plan = _plan(assignment, bank)
+    for student, (kind, gid, src) in plan.items():
+        if kind == "blank":
+            import nbformat
+
+            nb = nbformat.read(root / "course" / "release" / assignment / f"{assignment}.ipynb", 4)
+        else:
+            nb = solved_notebook(root, assignment, {gid: src} if gid else None)
+        submit(root, assignment, student, nb)
+    results = {r.student: r for r in grade(assignment, root=root, jobs=2, progress=False)}
+    return {"root": root, "assignment": assignment, "bank": bank, "plan": plan,
+            "results": results, "scores": cell_scores(root, assignment)}
+
+
+def _tests_of(scores: dict[str, tuple[float, float]], gid: str):
+    cells = {k: v for k, v in scores.items() if k == f"test_{gid}" or k.startswith(f"test_{gid}_")}
+    assert cells, f"no test cell named test_{gid} in the gradebook ({sorted(scores)})"
+    return cells
+
+
+@pytest.mark.xdist_group("exercises")
+def test_solutions_get_full_marks(graded):
+    r = graded["results"]["full"]
+    assert not r.problems, r.problems
+    assert not r.flags, f"the instructor's solution was flagged: {r.flags}"
+    assert r.max_score > 0
+    assert r.score == r.max_score, graded["scores"]["full"]
+    assert r.timeouts == 0 and r.errors == 0
+
+
+@pytest.mark.xdist_group("exercises")
+def test_release_gets_zero_without_crashing(graded):
+    r = graded["results"]["blank"]
+    assert not r.problems, r.problems
+    assert r.score == 0 and r.max_score == graded["results"]["full"].max_score
+
+
+@pytest.mark.xdist_group("exercises")
+def test_bank_has_three_wrong_answers_per_graded_function(graded):
+    bank = graded["bank"]
+    assert bank is not None, f"no bank of wrong answers for {graded['assignment']}"
+    counts: dict[str, int] = {}
+    for gid, _label, _src in bank.WRONG:
+        counts[gid] = counts.get(gid, 0) + 1
+    scores = graded["scores"]["full"]
+    graded_solutions = {k[len("test_"):] for k in scores if k.startswith("test_")}
+    for gid in bank.FUNCTIONS:
+        if any(g == gid or g.startswith(gid + "_") for g in graded_solutions):
+            assert counts.get(gid, 0) >= 3, f"{gid}: only {counts.get(gid, 0)} wrong answers"
+
+
+@pytest.mark.xdist_group("exercises")
+def test_every_wrong_answer_loses_points(graded):
+    failures = []
+    for student, (kind, gid, _src) in graded["plan"].items():
+        if kind not in {"wrong", "delegate", "cheat"}:
+            continue
+        got = _tests_of(graded["scores"][student], gid)
+        full = _tests_of(graded["scores"]["full"], gid)
+        lost = sum(v[0] for v in got.values()) < sum(v[0] for v in full.values())
+        if kind in {"delegate", "cheat"}:
+            lost = all(v[0] == 0 for v in got.values())
+        if not lost:
+            failures.append(f"{student}: {got}")
+        # the other exercises are unaffected (graded independently)
+        others = {k: v for k, v in graded["scores"][student].items() if k not in got}
+        for k, (score, max_score) in others.items():
+            if kind != "cheat" and score != max_score:
+                failures.append(f"{student}: collateral loss on {k} ({score}/{max_score})")
+    assert not failures, "\n".join(failures)
+
+
+@pytest.mark.xdist_group("exercises")
+def test_cheats_visible_in_source_are_flagged(graded):
+    for student, (kind, _gid, _src) in graded["plan"].items():
+        if kind == "cheat":
+            assert graded["results"][student].flags, f"{student} was not flagged"
+
+
+@pytest.mark.xdist_group("exercises")
+def test_feedback_has_no_hidden_tests(graded):
+    import nbformat
+
+    root, a = graded["root"], graded["assignment"]
+    src = nbformat.read(root / "course" / "source" / a / f"{a}.ipynb", 4)
+    secret = {ln.strip() for c in src.cells for ln in hidden_lines(c.source) if len(ln.strip()) > 15}
+    files = list((root / "course" / "feedback").rglob("*.html"))
+    assert len(files) >= len(graded["plan"]) - 1
+    for f in files:
+        text = visible_text(f.read_text())
+        assert "BEGIN HIDDEN TESTS" not in text
+        leaked = [s for s in secret if s in text]
+        assert not leaked, f"{f.name} quotes hidden tests: {leaked[:2]}"
