@@ -1,0 +1,487 @@
+r"""Monte Carlo policy evaluation: averages of sampled returns.
+
+Two settings, as in the lectures:
+
+* **with a simulator** (first deck): :func:`mc_policy_evaluation` runs ``n_episodes``
+  rollouts of the policy from every start state and averages their discounted returns;
+* **from recorded episodes** (Sutton & Barto, section 5.1): :func:`first_visit_mc` and
+  :func:`every_visit_mc` average, for each state, the returns that follow its visits in a batch
+  of episodes, for instance those drawn by :func:`sample_episodes`.
+
+Sampling is vectorised: all rollouts advance together, one numpy step per time step. The next
+state of a state-action pair is drawn by inverse CDF on the nonzero entries of the
+``(S * A, S)`` transition matrix, so dense and sparse MDPs share one code path.
+
+Randomness comes only from the ``rng`` argument (a ``numpy.random.Generator``): the same seed
+gives the same output.
+
+Reference: Sutton & Barto (2018), sections 5.1-5.2; Bertsekas & Tsitsiklis (1996), section 5.2;
+the first lecture deck (Monte Carlo estimation of a policy's value).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.signal import lfilter
+from scipy.sparse import csgraph
+
+from rl101.mdp import MDP, as_policy_matrix
+
+__all__ = [
+    "Episode",
+    "discounted_returns",
+    "every_visit_mc",
+    "first_visit_mc",
+    "mc_policy_evaluation",
+    "sample_episodes",
+]
+
+
+class Episode(NamedTuple):
+    r"""One recorded episode :math:`x_0, a_0, r_1, x_1, a_1, r_2, \dots, x_T`.
+
+    ``states`` (T + 1,) ints: the visited states, the last one being where the episode ended
+    (terminal, or cut off by ``max_steps``); ``actions`` (T,) ints; ``rewards`` (T,) floats,
+    ``rewards[t]`` earned by taking ``actions[t]`` in ``states[t]``.
+    The transitions are ``zip(ep.states[:-1], ep.actions, ep.rewards, ep.states[1:])``, as
+    ``(s, a, r, s')`` for model-based learning.
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+
+
+# -------------------------------------------------------------------------------------------
+# the simulator shared by the rollout estimator and the episode sampler
+# -------------------------------------------------------------------------------------------
+class _Simulator:
+    """Vectorised sampling of ``a ~ pi(x, .)``, ``x' ~ P(x, a, .)`` and the transition reward.
+
+    The nonzero entries of ``P`` (S * A, S) are kept in CSR order. Row ``i`` gets the keys
+    ``i + F_i(j)``, with ``F_i`` the within-row cumulative probability, so the keys of all rows
+    form one sorted array and a single ``searchsorted`` of ``i + u`` (``u ~ U[0, 1)``) draws the
+    next state of many pairs at once.
+    """
+
+    def __init__(self, mdp: MDP, policy) -> None:
+        S, A = mdp.shape
+        self.A = A
+        P = sp.csr_array(mdp.P_flat, dtype=float, copy=True)  # dense input: zeros dropped
+        P.sum_duplicates()
+        counts = np.diff(P.indptr)
+        row_of = np.repeat(np.arange(S * A), counts)
+        cum = np.cumsum(P.data)
+        before = np.concatenate([[0.0], cum])[P.indptr[:-1]]  # mass before each row
+        row_sum = cum[P.indptr[1:] - 1] - before
+        within = (cum - before[row_of]) / row_sum[row_of]
+        within[P.indptr[1:] - 1] = 1.0  # each row's last key is exactly i + 1
+        self.keys = row_of + within
+        self.indptr = P.indptr
+        self.next_state = P.indices
+        # reward of each stored transition: R(x, a, x') when the MDP has it, else r(x, a)
+        if mdp.R is None:
+            self.reward = mdp.r.reshape(-1)[row_of]
+        elif sp.issparse(mdp.R):
+            self.reward = np.asarray(mdp.R[row_of, P.indices], dtype=float).ravel()
+        else:
+            self.reward = mdp.R.reshape(S * A, S)[row_of, P.indices]
+
+        self.policy = as_policy_matrix(policy, S, A)
+        # deterministic (one action per row): no action noise, fewer random draws
+        if np.all(np.count_nonzero(self.policy, axis=1) == 1):
+            self.pi = self.policy.argmax(axis=1)
+            self.cum_policy = None
+        else:
+            self.pi = None
+            self.cum_policy = np.cumsum(self.policy, axis=1)
+            self.cum_policy[:, -1] = 1.0
+
+    def step(self, x: np.ndarray, rng: np.random.Generator):
+        """One transition from each state in ``x`` (n,): returns ``(a, x_next, reward)``."""
+        if self.pi is not None:
+            a = self.pi[x]
+        else:
+            u = rng.random(len(x))
+            a = (self.cum_policy[x] <= u[:, None]).sum(axis=1)
+            np.minimum(a, self.A - 1, out=a)
+        rows = x * self.A + a
+        k = np.searchsorted(self.keys, rows + rng.random(len(x)), side="right")
+        np.clip(k, self.indptr[rows], self.indptr[rows + 1] - 1, out=k)
+        return a, self.next_state[k], self.reward[k]
+
+
+def _check_terminates_from(mdp: MDP, policy, starts: np.ndarray, what: str) -> None:
+    """Raise unless, under ``policy``, every state reachable from ``starts`` can reach a
+    terminal state (in a finite chain: termination with probability one)."""
+    if not mdp.terminal.any():
+        raise ValueError(f"gamma = 1 with no terminal state: the returns never end; {what}")
+    P_pi, _ = mdp.policy_matrix(policy)
+    G = sp.csr_array(P_pi)
+    G = sp.csr_array(((G.data > 0).astype(np.int8), G.indices, G.indptr), shape=G.shape)
+    S = mdp.n_states
+    # states that can reach a terminal state: BFS on reversed edges from a super-source
+    term = np.flatnonzero(mdp.terminal)
+    link = sp.csr_array(
+        (np.ones(len(term), dtype=np.int8), (np.zeros(len(term), dtype=int), term)),
+        shape=(1, S + 1),
+    )
+    rev = sp.vstack([sp.hstack([G.T, sp.csr_array((S, 1), dtype=np.int8)]), link], format="csr")
+    can_end = np.zeros(S + 1, dtype=bool)
+    can_end[csgraph.breadth_first_order(rev, S, directed=True, return_predecessors=False)] = True
+    # states reachable from the starts
+    link = sp.csr_array(
+        (np.ones(len(starts), dtype=np.int8), (np.zeros(len(starts), dtype=int), starts)),
+        shape=(1, S + 1),
+    )
+    fwd = sp.vstack([sp.hstack([G, sp.csr_array((S, 1), dtype=np.int8)]), link], format="csr")
+    seen = csgraph.breadth_first_order(fwd, S, directed=True, return_predecessors=False)
+    stuck = [int(s) for s in seen if s < S and not can_end[s]]
+    if stuck:
+        s = stuck[0]
+        raise ValueError(
+            f"gamma = 1 and this policy can reach state {s} ({mdp.states[s]!r}), from which no "
+            f"terminal state is reachable, so its episodes never end; {what}"
+        )
+
+
+def _check_rng(rng) -> None:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got "
+            f"{type(rng).__name__}"
+        )
+
+
+def _check_count(n, name: str) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"{name} must be a positive integer; got {n!r}")
+    return int(n)
+
+
+def _state_indices(mdp: MDP, states) -> np.ndarray:
+    if states is None:
+        return np.flatnonzero(~mdp.terminal)
+    arr = np.atleast_1d(np.asarray(states))
+    if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"states must be a 1-d array of state indices; got {states!r}")
+    if np.any((arr < 0) | (arr >= mdp.n_states)):
+        raise ValueError(f"states must lie in 0..{mdp.n_states - 1}; got {arr.tolist()}")
+    return np.unique(arr)
+
+
+# -------------------------------------------------------------------------------------------
+# rollout estimator (first deck)
+# -------------------------------------------------------------------------------------------
+def mc_policy_evaluation(
+    mdp: MDP,
+    policy,
+    *,
+    n_episodes: int,
+    rng: np.random.Generator,
+    states=None,
+    horizon: int | None = None,
+    eps: float = 1e-6,
+    return_std: bool = False,
+):
+    r"""Estimate :math:`V^\pi` by averaging discounted returns of rollouts from each state.
+
+    For each start state :math:`x`, run ``n_episodes`` independent rollouts
+    :math:`x_0 = x,\ a_t \sim \pi(x_t, \cdot),\ x_{t+1} \sim P(x_t, a_t, \cdot)` and average
+
+    .. math:: \hat V(x) = \frac{1}{n} \sum_{i=1}^{n} \sum_{t=0}^{T_i - 1} \gamma^t r^{(i)}_t,
+
+    where a rollout stops at a terminal state, once :math:`\gamma^t <` ``eps`` (the neglected
+    tail is at most :math:`\epsilon R_{\max} / (1 - \gamma)`), or after ``horizon`` steps.
+    The reward of a step is the transition reward :math:`R(x, a, x')` when the MDP stores one,
+    else :math:`r(x, a)` (same expectation).
+
+    All ``len(states) * n_episodes`` rollouts advance together (vectorised).
+
+    Parameters
+    ----------
+    mdp : MDP
+    policy : ndarray (S, A) stochastic or (S,) ints
+    n_episodes : int
+        Rollouts per start state, at least 1.
+    rng : numpy.random.Generator
+        The only source of randomness.
+    states : array-like of ints, optional
+        Start states to estimate; default every non-terminal state.
+    horizon : int, optional
+        Maximal rollout length. Required when ``gamma = 1`` and the policy can fail to
+        terminate from a start state (otherwise a ``ValueError``).
+    eps : float
+        Truncation threshold on :math:`\gamma^t`, positive; ignored when ``gamma = 1``.
+    return_std : bool
+        Also return the standard error of each estimate,
+        :math:`\hat\sigma(x) / \sqrt{n}` (sample standard deviation, NaN when ``n = 1``).
+
+    Returns
+    -------
+    V : ndarray (S,)
+        Estimates for the start states, 0 for terminal states, NaN for the other states when
+        ``states`` is a subset.
+    se : ndarray (S,), only with ``return_std=True``
+        Standard errors, with the same conventions (0 on terminal states).
+
+    Reference: the first lecture deck; Sutton & Barto (2018), section 5.1.
+    """
+    if not isinstance(mdp, MDP):
+        raise TypeError(f"mdp must be an rl101.mdp.MDP; got {type(mdp).__name__}")
+    n = _check_count(n_episodes, "n_episodes")
+    _check_rng(rng)
+    if horizon is not None:
+        horizon = _check_count(horizon, "horizon")
+    eps = float(eps)
+    if not (eps > 0 and np.isfinite(eps)):
+        raise ValueError(f"eps must be a positive number; got {eps}")
+    starts = _state_indices(mdp, states)
+    sim = _Simulator(mdp, policy)  # validates the policy
+    gamma = mdp.gamma
+    if gamma == 1 and horizon is None:
+        _check_terminates_from(mdp, sim.policy, starts, "pass a horizon")
+
+    x = np.repeat(starts, n)  # rollouts grouped by start state
+    G = np.zeros(len(x))
+    alive = np.flatnonzero(~mdp.terminal[x])
+    discount, t = 1.0, 0
+    while alive.size and discount >= eps and (horizon is None or t < horizon):
+        _, x_next, reward = sim.step(x[alive], rng)
+        G[alive] += discount * reward
+        x[alive] = x_next
+        alive = alive[~mdp.terminal[x_next]]
+        discount *= gamma
+        t += 1
+
+    returns = G.reshape(len(starts), n)
+    V = np.full(mdp.n_states, np.nan)
+    V[mdp.terminal] = 0.0
+    V[starts] = returns.mean(axis=1)
+    if not return_std:
+        return V
+    se = np.full(mdp.n_states, np.nan)
+    se[mdp.terminal] = 0.0
+    if n > 1:
+        se[starts] = returns.std(axis=1, ddof=1) / np.sqrt(n)
+    se[starts[mdp.terminal[starts]]] = 0.0
+    return V, se
+
+
+# -------------------------------------------------------------------------------------------
+# recorded episodes
+# -------------------------------------------------------------------------------------------
+def sample_episodes(
+    mdp: MDP,
+    policy,
+    *,
+    n_episodes: int,
+    rng: np.random.Generator,
+    start=None,
+    max_steps: int | None = 1000,
+) -> list[Episode]:
+    r"""Draw episodes of ``policy`` in ``mdp``: :math:`x_0, a_0, r_1, x_1, \dots, x_T`.
+
+    Each episode starts in ``start`` (a state index), or from a distribution over states
+    (``start`` an (S,) probability vector; default ``mdp.initial``), and runs until a terminal
+    state or ``max_steps`` transitions. Episodes are simulated together (vectorised).
+
+    Parameters
+    ----------
+    mdp : MDP
+    policy : ndarray (S, A) stochastic or (S,) ints
+    n_episodes : int
+    rng : numpy.random.Generator
+    start : int or array-like (S,), optional
+    max_steps : int or None
+        Cut-off. ``None`` runs to termination, which must then happen with probability one
+        from every reachable state (otherwise a ``ValueError``).
+
+    Returns
+    -------
+    list of Episode
+        ``Episode(states (T + 1,), actions (T,), rewards (T,))``; ``states[-1]`` is terminal
+        unless the episode was cut off (``len(actions) == max_steps``).
+
+    Reference: Sutton & Barto (2018), section 5.1 (generating episodes).
+    """
+    if not isinstance(mdp, MDP):
+        raise TypeError(f"mdp must be an rl101.mdp.MDP; got {type(mdp).__name__}")
+    n = _check_count(n_episodes, "n_episodes")
+    _check_rng(rng)
+    if max_steps is not None:
+        max_steps = _check_count(max_steps, "max_steps")
+    S = mdp.n_states
+    sim = _Simulator(mdp, policy)
+
+    if start is None or np.ndim(start) == 1:
+        dist = mdp.initial if start is None else np.asarray(start, dtype=float)
+        if dist.shape != (S,) or np.any(dist < 0) or abs(dist.sum() - 1) > 1e-6:
+            raise ValueError(f"start must be a state index or a probability vector ({S},)")
+        cdf = np.cumsum(dist)
+        x = np.minimum(np.searchsorted(cdf / cdf[-1], rng.random(n), side="right"), S - 1)
+        possible = np.flatnonzero(dist > 0)
+    else:
+        if isinstance(start, bool) or not isinstance(start, (int, np.integer)):
+            raise ValueError(f"start must be a state index or a probability vector; got {start!r}")
+        if not 0 <= start < S:
+            raise ValueError(f"start must lie in 0..{S - 1}; got {start}")
+        x = np.full(n, int(start))
+        possible = np.array([int(start)])
+    if max_steps is None:
+        _check_terminates_from(mdp, sim.policy, possible, "pass max_steps")
+
+    log_id, log_x, log_a, log_r = [], [], [], []
+    alive = np.flatnonzero(~mdp.terminal[x])
+    t = 0
+    while alive.size and (max_steps is None or t < max_steps):
+        a, x_next, reward = sim.step(x[alive], rng)
+        log_id.append(alive)
+        log_x.append(x[alive])
+        log_a.append(a)
+        log_r.append(reward)
+        x[alive] = x_next
+        alive = alive[~mdp.terminal[x_next]]
+        t += 1
+
+    if log_id:
+        ids = np.concatenate(log_id)
+        order = np.argsort(ids, kind="stable")  # by episode, time order kept within each
+        xs, as_, rs = (np.concatenate(v)[order] for v in (log_x, log_a, log_r))
+        lengths = np.bincount(ids, minlength=n)
+    else:
+        xs = as_ = np.zeros(0, dtype=np.intp)
+        rs = np.zeros(0)
+        lengths = np.zeros(n, dtype=np.intp)
+    bounds = np.concatenate([[0], np.cumsum(lengths)])
+    episodes = []
+    for i in range(n):
+        b, e = bounds[i], bounds[i + 1]
+        episodes.append(
+            Episode(
+                states=np.append(xs[b:e], x[i]).astype(np.intp),
+                actions=as_[b:e].astype(np.intp),
+                rewards=rs[b:e].astype(float),
+            )
+        )
+    return episodes
+
+
+def discounted_returns(rewards, gamma: float) -> np.ndarray:
+    r"""The return after each step: :math:`G_t = \sum_{k \ge 0} \gamma^k r_{t+k}` (T,) -> (T,).
+
+    Computed backwards, :math:`G_t = r_t + \gamma G_{t+1}`, as a linear filter.
+    """
+    rewards = np.asarray(rewards, dtype=float)
+    if rewards.size == 0:
+        return np.zeros(0)
+    return lfilter([1.0], [1.0, -gamma], rewards[::-1])[::-1].copy()
+
+
+def _episode_arrays(ep, n_states: int, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(states (T,), rewards (T,))`` of an Episode or of a sequence of (s, a, r) triples."""
+    if hasattr(ep, "states") and hasattr(ep, "rewards"):
+        rewards = np.asarray(ep.rewards, dtype=float).ravel()
+        states = np.asarray(ep.states).ravel()
+        if len(states) not in (len(rewards), len(rewards) + 1):
+            raise ValueError(
+                f"episode {i}: {len(states)} states for {len(rewards)} rewards (expected T or "
+                "T + 1 states for T rewards)"
+            )
+        states = states[: len(rewards)]
+    else:
+        arr = np.asarray(ep, dtype=float)
+        if arr.size == 0:
+            return np.zeros(0, dtype=np.intp), np.zeros(0)
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ValueError(
+                f"episode {i} must be an Episode or a sequence of (s, a, r) triples; got shape "
+                f"{arr.shape}"
+            )
+        states, rewards = arr[:, 0], arr[:, 2]
+    if not np.all(np.isfinite(rewards)):
+        raise ValueError(f"episode {i} has a NaN or infinite reward")
+    if len(states) and (np.any(states != np.round(states)) or states.min() < 0
+                        or states.max() >= n_states):
+        raise ValueError(f"episode {i} has a state outside 0..{n_states - 1}")
+    return states.astype(np.intp), rewards
+
+
+def _mc_from_episodes(episodes, n_states, gamma, default, first_visit: bool) -> np.ndarray:
+    n_states = _check_count(n_states, "n_states")
+    gamma = float(gamma)
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1]; got {gamma}")
+    if isinstance(episodes, Episode):
+        raise TypeError("pass a list of episodes, not a single Episode")
+    total = np.zeros(n_states)
+    count = np.zeros(n_states)
+    for i, ep in enumerate(episodes):
+        states, rewards = _episode_arrays(ep, n_states, i)
+        if len(states) == 0:
+            continue
+        G = discounted_returns(rewards, gamma)
+        if first_visit:
+            states, first = np.unique(states, return_index=True)
+            G = G[first]
+        total += np.bincount(states, weights=G, minlength=n_states)
+        count += np.bincount(states, minlength=n_states)
+    V = np.full(n_states, float(default))
+    seen = count > 0
+    V[seen] = total[seen] / count[seen]
+    return V
+
+
+def first_visit_mc(
+    episodes: Iterable[Episode | Sequence[tuple[int, int, float]]],
+    n_states: int,
+    *,
+    gamma: float,
+    default: float = np.nan,
+) -> np.ndarray:
+    r"""First-visit Monte Carlo evaluation from a batch of recorded episodes.
+
+    For each state :math:`x`, average the returns :math:`G_t = \sum_{k \ge 0} \gamma^k r_{t+k}`
+    that follow the *first* visit :math:`t` to :math:`x` in each episode that visits it
+    (an unbiased estimate of :math:`V^\pi(x)` for complete episodes).
+
+    Parameters
+    ----------
+    episodes : iterable
+        Each an :class:`Episode` (or any object with ``states`` and ``rewards``; a final state
+        after the last reward is ignored) or a sequence of ``(s, a, r)`` triples, ``r`` earned
+        by taking ``a`` in ``s``. Truncated episodes give truncated (biased) returns.
+    n_states : int
+        ``S``, the length of the output.
+    gamma : float
+        Discount factor in [0, 1].
+    default : float
+        Value reported for states that no episode visits (NaN by default, so "no data" cannot
+        be mistaken for a value; terminal states are never visited and get it too).
+
+    Returns
+    -------
+    V : ndarray (S,)
+
+    Reference: Sutton & Barto (2018), section 5.1 (first-visit MC prediction).
+    """
+    return _mc_from_episodes(episodes, n_states, gamma, default, first_visit=True)
+
+
+def every_visit_mc(
+    episodes: Iterable[Episode | Sequence[tuple[int, int, float]]],
+    n_states: int,
+    *,
+    gamma: float,
+    default: float = np.nan,
+) -> np.ndarray:
+    r"""Every-visit Monte Carlo evaluation: like :func:`first_visit_mc`, averaging the returns
+    after *every* visit to each state (biased for finitely many episodes, but consistent).
+
+    Reference: Sutton & Barto (2018), section 5.1; Singh & Sutton (1996).
+    """
+    return _mc_from_episodes(episodes, n_states, gamma, default, first_visit=False)
