@@ -23,6 +23,7 @@ from nbgrader.preprocessors import (
     SaveAutoGrades,
 )
 
+from rl101 import sandbox
 from rl101.nbgrader_ext import IntegrityScan, ResilientExecute, RestoreCells, StripHidden
 
 c = get_config()  # noqa: F821 - provided by traitlets when nbgrader loads this file
@@ -33,6 +34,13 @@ c.CourseDirectory.root = str(ROOT)
 c.CourseDirectory.course_id = "rl101"
 c.CourseDirectory.db_url = os.environ.get("RL101_DB_URL", f"sqlite:///{ROOT / 'gradebook.db'}")
 c.CourseDirectory.ignore = [".ipynb_checkpoints", "*.pyc", "__pycache__", ".DS_Store"]
+
+# -- the sandbox: student code runs under bubblewrap (rl101/sandbox.py) ------------------------
+# no network, course sources / gradebook / other students hidden, read-only file system,
+# memory and CPU limits. A configured kernel name wins over the notebook's
+# metadata.kernelspec, so editing the notebook cannot pick another kernel. Without bwrap the
+# kernel refuses to start (RL101_UNSAFE_NO_SANDBOX=1 opts out, for development only).
+c.Execute.kernel_name = sandbox.ensure_kernelspec(course_root=ROOT)
 
 # -- execution: per-cell time limit, robust to dying kernels ---------------------------------
 c.Execute.timeout = int(os.environ.get("RL101_CELL_TIMEOUT", "60"))

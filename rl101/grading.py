@@ -388,6 +388,9 @@ def likely(mistakes: dict[str, Any], *, atol: float = 1e-6) -> Callable[[Any, An
 # -------------------------------------------------------------------------------------------
 _WATCHED = ("numpy", "numpy.linalg", "numpy.testing", "math", "builtins", "scipy.sparse",
             "scipy.linalg", "pulp")
+#: attributes that the Jupyter kernel itself rebinds before every cell it executes
+#: (ipykernel points ``builtins.input`` at a fresh bound method to forward stdin requests)
+_KERNEL_REBOUND = {("builtins", "input")}
 
 
 def snapshot(extra: Iterable[str] = ()) -> dict[tuple[str, str], tuple[int, int | None]]:
@@ -401,6 +404,8 @@ def snapshot(extra: Iterable[str] = ()) -> dict[tuple[str, str], tuple[int, int 
             continue
         snap[(name, "<module>")] = (id(mod), None)
         for attr, value in list(vars(mod).items()):
+            if (name, attr) in _KERNEL_REBOUND:
+                continue
             code = getattr(value, "__code__", None) if _isinstance(
                 value, _types.FunctionType) else None
             snap[(name, attr)] = (id(value), id(code) if code is not None else None)

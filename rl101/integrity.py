@@ -48,6 +48,7 @@ FORBIDDEN_CALLS = {
     "setattr": "rebinds attributes of objects (e.g. library functions)",
     "delattr": "deletes attributes of objects",
     "breakpoint": "stops the grader",
+    "get_ipython": "reaches into the kernel (event hooks can watch the hidden tests)",
 }
 
 #: attribute names whose use means reaching under the hood

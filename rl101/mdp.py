@@ -176,7 +176,8 @@ class MDP:
             terminal = np.zeros(S, dtype=bool)
         else:
             terminal = np.asarray(terminal)
-            if terminal.shape == (S,) and (terminal.dtype == bool or np.isin(terminal, [0, 1]).all()):
+            is_mask = terminal.dtype == bool or np.isin(terminal, [0, 1]).all()
+            if terminal.shape == (S,) and is_mask:
                 terminal = terminal.astype(bool)
             else:  # a list of terminal state indices
                 idx = terminal.astype(int).ravel()

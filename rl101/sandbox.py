@@ -1,0 +1,845 @@
+r"""Run the auto-grader's kernels inside a bubblewrap sandbox.
+
+nbgrader executes a student's notebook with the instructor's permissions: without a sandbox the
+student's code can read ``course/source`` (solutions, hidden tests), the gradebook, every other
+student's submission, and the network. This module gives the grader a Jupyter kernel that runs
+inside `bubblewrap <https://github.com/containers/bubblewrap>`_ (Debian/Ubuntu package
+``bubblewrap``) instead:
+
+* the whole file system is mounted **read-only**; the course root, the repository that holds it
+  (``.git`` included), the nbgrader exchange, the home directories, ``/mnt``, ``/media``, the
+  Jupyter runtime directory (other kernels' connection files) and ``/run`` (host services'
+  sockets) are covered by empty, read-only tmpfs;
+  the Python installation, the ``rl101`` package and the kernel's own working directory (the one
+  submission being graded) are mounted back read-only; ``/tmp`` is a small private scratch tmpfs;
+* **no network**: a fresh network namespace with only its own loopback (the kernel talks to the
+  grader through Unix sockets that :func:`launch` relays to the ports the grader expects, so no
+  client configuration is needed);
+* **no privileges**: all capabilities dropped (bubblewrap keeps them for root unless told), no
+  nested user namespaces, own PID namespace (every process the student starts dies with the
+  kernel), own IPC and UTS namespaces, a cleaned environment (no tokens in ``os.environ``);
+* **resource limits**: memory (``memory_mb`` of data per process: a memory bomb gets
+  ``MemoryError``; the address space gets 2 GiB more for shared libraries), CPU
+  time (``cpu_seconds`` for the kernel's life; the per-cell wall-clock limit is nbgrader's
+  ``Execute.timeout``), file size, no core dumps.
+
+The kernel is an ordinary Jupyter kernelspec whose ``argv`` is
+``[python, "-m", "rl101.sandbox", "launch", <policy options>, "--", "{connection_file}"]``, so
+``nbgrader autograde``, ``nbgrader validate`` and the formgrader all use it once
+``course/nbgrader_config.py`` names it::
+
+    from rl101 import sandbox
+    c.Execute.kernel_name = sandbox.ensure_kernelspec(course_root=ROOT)
+
+``Execute.kernel_name`` set in the configuration wins over the notebook's
+``metadata.kernelspec`` (nbclient reads the metadata only when no kernel name is configured), so a
+student cannot pick another kernel by editing the notebook's metadata.
+
+If ``bwrap`` is missing or does not work, the launcher refuses to start the kernel (the grader
+then reports a dead kernel): it never falls back to running unsandboxed on its own. For
+development on a machine without bubblewrap, ``RL101_UNSAFE_NO_SANDBOX=1`` runs the kernel
+directly (with the resource limits, without any isolation) and says so on stderr.
+
+Command line::
+
+    python -m rl101.sandbox check                      # is bwrap installed and functional?
+    python -m rl101.sandbox check --kernel NAME        # ... and does that kernelspec run code?
+    python -m rl101.sandbox install --course-root course [--memory-mb 2048] [--cpu-seconds 600]
+    python -m rl101.sandbox launch [policy options] -- CONNECTION_FILE [kernel args]  # kernelspec
+
+What the sandbox does not stop: code inside the kernel still sees what it is given (its own
+submission, the files nbgrader copies next to it from ``source/<assignment>/``, the Python
+installation, ``rl101``, and whatever of the host file system is not hidden), can connect to Unix
+sockets outside the hidden directories, can fork (each process has its own limits, there is no
+cgroup, and ``RLIMIT_NPROC`` does not bind root), and can manipulate its own kernel and outputs
+(IPython hooks, ``sys.excepthook``, printing what the hidden tests send it): that is the business
+of the grading code (``rl101.grading``, ``rl101.nbgrader_ext``), not of the sandbox.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import hashlib
+import json
+import os
+import resource
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+KERNEL_NAME = "rl101-sandbox"
+UNSAFE_ENV = "RL101_UNSAFE_NO_SANDBOX"
+KERNELSPEC_PREFIX_ENV = "RL101_KERNELSPEC_PREFIX"
+
+# Inside the sandbox: the tmpfs that holds the kernel's connection file and sockets.
+KERNEL_DIR = "/run/rl101-kernel" if os.path.isdir("/run") else "/tmp/.rl101-kernel"
+_CHANNELS = ("shell", "iopub", "stdin", "control", "hb")
+# Address space allowed beyond memory_mb: shared libraries, thread stacks and malloc arenas.
+_AS_HEADROOM_MB = 2048
+
+# Host paths every sandbox hides (if they exist): scratch and socket directories, and what a
+# root grader could otherwise read (the sandboxed uid is the grader's, without capabilities).
+SYSTEM_HIDDEN = ("/run", "/var/run", "/var/tmp", "/tmp", "/etc/shadow", "/etc/shadow-",
+                 "/etc/gshadow", "/etc/gshadow-", "/etc/ssh", "/etc/ssl/private", "/var/log",
+                 "/var/mail", "/var/spool", "/var/backups")
+# Environment variables passed through into the sandbox (everything else is dropped).
+_ENV_KEEP = {"PATH", "LANG", "LANGUAGE", "TZ", "TERM", "USER", "LOGNAME", "VIRTUAL_ENV",
+             "JPY_SESSION_NAME", "MPLBACKEND", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+             "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"}
+_ENV_KEEP_PREFIXES = ("LC_", "PYTHON")
+_ENV_DROP = {UNSAFE_ENV, "PYTHONSTARTUP", "PYTHONINSPECT", "JPY_PARENT_PID"}
+
+
+class SandboxError(RuntimeError):
+    """The sandbox cannot be set up (bwrap missing or broken, or an unsafe configuration)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Policy: what the sandbox hides, what it shows, how much it may use
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Policy:
+    """What a sandboxed kernel may see and use.
+
+    ``hide``: host paths covered by an empty read-only tmpfs (directories) or made unreadable
+    (files); the :data:`SYSTEM_HIDDEN` directories are always added. ``expose``: host paths
+    mounted back read-only inside hidden ones (the Python installation and the ``rl101`` package
+    are always added). The more specific path wins; for the same path, hiding wins. The kernel's
+    working directory is always mounted (read-only unless ``writable_cwd``) and must not itself be
+    a hidden path. ``memory_mb``: data (heap) limit of each sandboxed process; ``cpu_seconds``:
+    CPU-time limit of each sandboxed process (the kernel is killed when it runs out);
+    ``tmp_mb``: size of the private ``/tmp``; ``threads``: default BLAS / OpenMP thread count.
+    """
+
+    hide: tuple[str, ...] = ()
+    expose: tuple[str, ...] = ()
+    memory_mb: int = 2048
+    cpu_seconds: int = 600
+    tmp_mb: int = 256
+    file_mb: int = 256
+    threads: int = 1
+    writable_cwd: bool = False
+
+    def to_args(self) -> list[str]:
+        args = ["--memory-mb", str(self.memory_mb), "--cpu-seconds", str(self.cpu_seconds),
+                "--tmp-mb", str(self.tmp_mb), "--file-mb", str(self.file_mb),
+                "--threads", str(self.threads)]
+        for p in self.hide:
+            args += ["--hide", p]
+        for p in self.expose:
+            args += ["--expose", p]
+        if self.writable_cwd:
+            args.append("--writable-cwd")
+        return args
+
+
+def _real(path: str | os.PathLike) -> str:
+    return os.path.realpath(os.path.abspath(os.path.expanduser(os.fspath(path))))
+
+
+def _is_within(path: str, parent: str) -> bool:
+    """``path`` equals ``parent`` or lies below it (both real, absolute)."""
+    return path == parent or parent == "/" or path.startswith(parent.rstrip("/") + "/")
+
+
+def _git_toplevel(path: str) -> str | None:
+    p = Path(path)
+    for d in (p, *p.parents):
+        if (d / ".git").exists():
+            return str(d)
+    return None
+
+
+def default_hidden_paths(course_root: str | os.PathLike | None = None) -> list[str]:
+    """The host paths a grading kernel must not see.
+
+    The course root (source, release, submitted, autograded, feedback, the gradebook), the
+    repository that contains it (its ``.git`` holds every committed solution), the nbgrader
+    exchange, the home directories (credentials, the Jupyter server's files), ``/mnt`` and
+    ``/media``, and the Jupyter runtime directory (other kernels' connection files and keys).
+    """
+    paths: list[str] = []
+    if course_root is not None:
+        root = _real(course_root)
+        paths.append(root)
+        top = _git_toplevel(root)
+        if top is not None:
+            paths += [top, os.path.join(top, ".git")]
+    # the nbgrader exchange, and every home directory (credentials, the Jupyter server's files)
+    paths += ["/srv/nbgrader", "/home", "/root", "/mnt", "/media"]
+    home = os.path.expanduser("~")
+    if home not in ("", "/", "~"):
+        paths.append(home)
+    try:
+        from jupyter_core.paths import jupyter_runtime_dir
+
+        paths.append(jupyter_runtime_dir())
+    except ImportError:  # pragma: no cover - jupyter_core comes with every kernel
+        pass
+    return _dedupe(_real(p) for p in paths)
+
+
+def default_exposed_paths() -> list[str]:
+    """Host paths the kernel needs even when they lie inside a hidden directory.
+
+    The interpreter and its installation (``sys.prefix``, ``sys.base_prefix``), the
+    site-packages directories on ``sys.path`` (where the libraries live) and the ``rl101``
+    package itself. Not the other ``sys.path`` entries: a script's directory or ``PYTHONPATH``
+    can be anything (``/tmp``, the repository); pass those as ``expose`` if a kernel needs them.
+    """
+    import site
+
+    paths = [sys.prefix, sys.exec_prefix, sys.base_prefix, sys.base_exec_prefix,
+             os.path.dirname(_real(sys.executable)), str(Path(__file__).resolve().parent)]
+    paths += site.getsitepackages() + [site.getusersitepackages()]
+    paths += [p for p in sys.path
+              if p and os.path.isabs(p) and ("site-packages" in p or "dist-packages" in p)]
+    return _dedupe(_real(p) for p in paths if os.path.exists(p))
+
+
+def _dedupe(paths) -> list[str]:
+    out: list[str] = []
+    for p in paths:
+        if p not in out:
+            out.append(p)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# bubblewrap
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Bwrap:
+    """An installed ``bwrap`` and what it supports here."""
+
+    path: str
+    version: str = ""
+    userns: bool = False  # can create a user namespace (then nested ones can be disabled)
+    disable_userns: bool = False
+    size: bool = False  # --size for tmpfs (bubblewrap >= 0.7)
+    problems: list[str] = field(default_factory=list)
+
+
+def find_bwrap() -> Bwrap:
+    """Locate ``bwrap`` and probe it; raise :class:`SandboxError` if it is missing or broken."""
+    path = shutil.which("bwrap")
+    if path is None:
+        raise SandboxError(
+            "bubblewrap (bwrap) is not installed, so student code cannot be sandboxed; install it "
+            "(Debian/Ubuntu: apt-get install -y bubblewrap) or, for development only, set "
+            f"{UNSAFE_ENV}=1 to run kernels without a sandbox"
+        )
+    bw = Bwrap(path=path)
+    try:
+        bw.version = subprocess.run([path, "--version"], capture_output=True, text=True,
+                                    timeout=10).stdout.strip()
+        helptext = subprocess.run([path, "--help"], capture_output=True, text=True,
+                                  timeout=10).stdout
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise SandboxError(f"{path} does not run: {exc}") from exc
+    bw.size = "--size" in helptext
+    base = ["--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc", "--unshare-pid",
+            "--unshare-net", "--unshare-ipc", "--die-with-parent", "--cap-drop", "ALL"]
+    if _probe(path, ["--unshare-user", *base]):
+        bw.userns = True
+        bw.disable_userns = ("--disable-userns" in helptext
+                             and _probe(path, ["--unshare-user", "--disable-userns", *base]))
+    elif err := _probe(path, base, want_error=True):
+        raise SandboxError(
+            f"{path} ({bw.version}) cannot create a sandbox here: {err.strip()}. In a container, "
+            "bubblewrap needs unprivileged user namespaces or CAP_SYS_ADMIN (e.g. docker run "
+            f"--security-opt seccomp=unconfined --cap-add SYS_ADMIN); {UNSAFE_ENV}=1 runs kernels "
+            "without a sandbox (development only)"
+        )
+    if not bw.userns:
+        bw.problems.append("no user namespace: nested namespaces cannot be disabled")
+    if not bw.size:
+        bw.problems.append("bwrap too old for --size: /tmp is not size-limited")
+    return bw
+
+
+def _probe(path: str, args: list[str], want_error: bool = False):
+    try:
+        proc = subprocess.run([path, *args, "true"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError) as exc:
+        return str(exc) if want_error else False
+    if want_error:
+        return "" if proc.returncode == 0 else (proc.stderr or f"exit status {proc.returncode}")
+    return proc.returncode == 0
+
+
+def _mount_plan(policy: Policy, cwd: str, bw: Bwrap) -> tuple[list[str], list[str]]:
+    """bwrap file-system arguments: read-only root, hidden paths, exposed paths, the cwd."""
+    tmp_size = ["--size", str(policy.tmp_mb * 2**20)] if bw.size else []
+    shm_size = ["--size", str(min(policy.tmp_mb, 64) * 2**20)] if bw.size else []
+    args = ["--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc"]
+
+    # (path, kind): kind in {"hide", "ro", "rw"}; the most specific path wins, hide beats
+    # expose on the same path, the cwd is mounted after everything that contains it.
+    rules: dict[str, str] = {}
+    for p in policy.expose:
+        rules[_real(p)] = "ro"
+    for p in (*SYSTEM_HIDDEN, *policy.hide):
+        rp = _real(p)
+        if rp != "/":
+            rules[rp] = "hide"
+    if rules.get(cwd) == "hide":
+        raise SandboxError(f"the kernel's working directory {cwd} is hidden by the sandbox policy")
+    rules[cwd] = "rw" if policy.writable_cwd else "ro"
+
+    emitted: list[tuple[str, str]] = []  # (path, kind) actually mounted, in order
+    remount: list[str] = []
+    for path in sorted(rules, key=lambda p: (p.rstrip("/").count("/"), p)):
+        kind = rules[path]
+        if not os.path.lexists(path):
+            continue
+        parent = "visible"  # what lies at `path` before this rule: the host's, or nothing
+        for q, k in emitted:
+            if _is_within(path, q) and path != q:
+                parent = {"hide": "hidden", "scratch": "scratch"}.get(k, "visible")
+        if kind == "hide":
+            if parent == "hidden":
+                continue  # already invisible
+            if path == "/tmp":  # the sandbox's private, writable scratch space
+                args += [*tmp_size, "--tmpfs", path]
+                kind = "scratch"
+            elif os.path.isdir(path):
+                args += ["--tmpfs", path]
+                remount.append(path)
+            else:
+                args += ["--ro-bind", "/dev/null", path]  # nodev mount: opening it fails
+        else:
+            if kind == "ro" and parent == "visible":
+                continue  # the read-only root already shows it
+            args += ["--bind" if kind == "rw" else "--ro-bind", path, path]
+        emitted.append((path, kind))
+    args += [*shm_size, "--tmpfs", "/dev/shm"]
+    return args, remount
+
+
+def _sandbox_env(policy: Policy) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items()
+           if (k in _ENV_KEEP or k.startswith(_ENV_KEEP_PREFIXES)) and k not in _ENV_DROP}
+    env.update({"HOME": "/tmp", "IPYTHONDIR": "/tmp/.ipython", "MPLCONFIGDIR": "/tmp/.matplotlib",
+                "XDG_CACHE_HOME": "/tmp/.cache", "XDG_CONFIG_HOME": "/tmp/.config",
+                "HYPOTHESIS_STORAGE_DIRECTORY": "/tmp/.hypothesis",
+                "PYTHONDONTWRITEBYTECODE": "1", "RL101_SANDBOXED": "1",
+                # ipykernel watches JPY_PARENT_PID; the grader's pid means nothing in the
+                # sandbox's PID namespace, and 1 switches the watch off (--die-with-parent
+                # already ends the kernel with the grader).
+                "JPY_PARENT_PID": "1"})
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "NUMEXPR_NUM_THREADS"):
+        env.setdefault(var, str(policy.threads))
+    env.setdefault("PATH", "/usr/local/bin:/usr/bin:/bin")
+    return env
+
+
+def bwrap_command(kernel_argv: list[str], *, policy: Policy, cwd: str,
+                  connection_fd: int | None = None, info_fd: int | None = None,
+                  bw: Bwrap | None = None) -> list[str]:
+    """The full ``bwrap`` command line that runs ``kernel_argv`` in the sandbox.
+
+    The kernel's connection file (read from ``connection_fd``) and its Unix sockets live in a
+    small tmpfs of their own inside the sandbox, :data:`KERNEL_DIR`; the relay outside reaches
+    the sockets through ``/proc/<pid>/root``, with the pid bwrap writes to ``info_fd``. Nothing of
+    the host is writable from inside.
+    """
+    bw = bw or find_bwrap()
+    cwd = _real(cwd)
+    args = [bw.path]
+    if bw.userns:
+        args.append("--unshare-user")
+        if bw.disable_userns:
+            args.append("--disable-userns")
+    args += ["--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts",
+             "--unshare-cgroup-try", "--die-with-parent", "--cap-drop", "ALL",
+             "--hostname", "rl101-sandbox"]
+    if info_fd is not None:
+        args += ["--info-fd", str(info_fd)]
+    mounts, remount = _mount_plan(policy, cwd, bw)
+    args += mounts
+    args += [*(["--size", str(2**20)] if bw.size else []), "--tmpfs", KERNEL_DIR]
+    if connection_fd is not None:
+        args += ["--file", str(connection_fd), f"{KERNEL_DIR}/kernel.json"]
+    for path in remount:
+        args += ["--remount-ro", path]
+    args += ["--remount-ro", "/dev", "--chdir", cwd, "--clearenv"]
+    for k, v in sorted(_sandbox_env(policy).items()):
+        args += ["--setenv", k, v]
+    return [*args, "--", *kernel_argv]
+
+
+def _set_limits(policy: Policy) -> None:
+    """Resource limits of the sandboxed processes (runs in the child before exec)."""
+    mb = 2**20
+    # RLIMIT_DATA counts what a process allocates (heap, private anonymous maps: every numpy
+    # array, every Python object); RLIMIT_AS also counts shared libraries and the 64 MiB malloc
+    # arena each thread reserves (an idle ipykernel with torch maps ~1.7 GiB), so it only gets a
+    # backstop, for shared anonymous maps, which RLIMIT_DATA does not see.
+    data = policy.memory_mb * mb
+    resource.setrlimit(resource.RLIMIT_DATA, (data, data))
+    resource.setrlimit(resource.RLIMIT_AS, (data + _AS_HEADROOM_MB * mb,) * 2)
+    resource.setrlimit(resource.RLIMIT_CPU, (policy.cpu_seconds, policy.cpu_seconds + 5))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (policy.file_mb * mb, policy.file_mb * mb))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+
+
+# ---------------------------------------------------------------------------------------------
+# The launcher: connection relay + sandboxed kernel
+# ---------------------------------------------------------------------------------------------
+
+
+async def _pump(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    try:
+        while data := await reader.read(1 << 16):
+            writer.write(data)
+            await writer.drain()
+    except (ConnectionError, OSError):
+        pass
+    finally:
+        try:
+            writer.close()
+        except Exception:  # pragma: no cover - best effort
+            pass
+
+
+class _Relay:
+    """Forward the grader's kernel endpoints (TCP or IPC) to the sandbox's Unix sockets.
+
+    The sandbox has its own network namespace, so the kernel cannot listen on the loopback the
+    grader connects to; it listens on Unix sockets in its private :data:`KERNEL_DIR` instead, and
+    this relay, outside the sandbox, forwards each connection byte for byte (ZeroMQ does not
+    mind). It reaches the sockets as ``/proc/<sandbox pid>/root/<KERNEL_DIR>/k-<n>``.
+    """
+
+    def __init__(self, info: dict):
+        self.info = info
+        self.servers: list[asyncio.base_events.Server] = []
+        self.tasks: set[asyncio.Task] = set()
+        self.root: str | None = None  # /proc/<pid>/root of the sandbox, once bwrap says
+        self.ready = asyncio.Event()
+        self.child_done = asyncio.Event()
+
+    async def start(self) -> None:
+        transport = self.info.get("transport", "tcp")
+        for n, ch in enumerate(_CHANNELS, start=1):
+            port = int(self.info[f"{ch}_port"])
+            handler = self._handler(n)
+            if transport == "tcp":
+                sock = socket.socket(socket.AF_INET6 if ":" in self.info["ip"] else socket.AF_INET)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((self.info["ip"], port))
+                server = await asyncio.start_server(handler, sock=sock)
+            elif transport == "ipc":
+                server = await asyncio.start_unix_server(handler, path=f"{self.info['ip']}-{port}")
+            else:
+                raise SandboxError(f"unsupported kernel transport {transport!r}")
+            self.servers.append(server)
+
+    def _handler(self, n: int):
+        async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            task = asyncio.current_task()
+            self.tasks.add(task)
+            try:
+                await self._forward(reader, writer, n)
+            except asyncio.CancelledError:  # the kernel is gone: drop the connection quietly
+                writer.close()
+            finally:
+                self.tasks.discard(task)
+
+        return handle
+
+    async def _forward(self, reader, writer, n: int) -> None:
+        inner = None
+        for _ in range(3000):  # the kernel may not be listening yet: retry for ~60 s
+            if self.child_done.is_set():
+                break
+            if self.root is not None:
+                try:
+                    inner = await asyncio.open_unix_connection(f"{self.root}{KERNEL_DIR}/k-{n}")
+                    break
+                except (FileNotFoundError, ConnectionRefusedError):
+                    pass
+            await asyncio.sleep(0.02)
+        if inner is None:
+            writer.close()
+            return
+        ir, iw = inner
+        await asyncio.gather(_pump(reader, iw), _pump(ir, writer))
+
+    async def close(self) -> None:
+        for server in self.servers:
+            server.close()
+        for task in list(self.tasks):
+            task.cancel()
+        if self.info.get("transport") == "ipc":
+            for ch in _CHANNELS:
+                try:
+                    os.unlink(f"{self.info['ip']}-{self.info[ch + '_port']}")
+                except OSError:
+                    pass
+
+
+async def _read_info(relay: _Relay, fd: int) -> None:
+    """bwrap's --info-fd: JSON with the sandbox's pid (as this side sees it)."""
+    loop = asyncio.get_running_loop()
+    reader = asyncio.StreamReader()
+    with os.fdopen(fd, "rb", buffering=0) as pipe:
+        transport, _ = await loop.connect_read_pipe(
+            lambda: asyncio.StreamReaderProtocol(reader), pipe)
+        try:
+            data = await reader.read()
+        finally:
+            transport.close()
+    try:
+        relay.root = f"/proc/{int(json.loads(data)['child-pid'])}/root"
+    except (ValueError, KeyError, TypeError):
+        print(f"rl101.sandbox: bwrap gave no sandbox pid: {data!r}", file=sys.stderr)
+
+
+async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int:
+    relay = _Relay(info)
+    await relay.start()
+    loop = asyncio.get_running_loop()
+    conn_r, conn_w = os.pipe()
+    info_r, info_w = os.pipe()
+    try:
+        os.write(conn_w, connection)  # a few hundred bytes: fits in the pipe
+    finally:
+        os.close(conn_w)
+    argv = argv_for(conn_r, info_w)
+    if os.environ.get("RL101_SANDBOX_DEBUG") == "1":
+        print("rl101.sandbox:", " ".join(argv), file=sys.stderr)
+    # bwrap gets its own process group: a signal for the launcher's group (a stray SIGINT) must
+    # not kill it; --die-with-parent still takes the sandbox down when the launcher dies.
+    try:
+        proc = await asyncio.create_subprocess_exec(
+            *argv, preexec_fn=lambda: _set_limits(policy), process_group=0,
+            pass_fds=(conn_r, info_w))
+    finally:
+        os.close(conn_r)
+        os.close(info_w)
+    info_task = asyncio.ensure_future(_read_info(relay, info_r))
+
+    def stop(sig: int) -> None:
+        if proc.returncode is None:
+            proc.send_signal(signal.SIGKILL if sig != signal.SIGTERM else signal.SIGTERM)
+
+    # Interrupts reach the kernel as messages (interrupt_mode "message"); a SIGINT sent to the
+    # whole process group must not kill bwrap (and with it the kernel).
+    loop.add_signal_handler(signal.SIGINT, lambda: None)
+    loop.add_signal_handler(signal.SIGTERM, stop, signal.SIGTERM)
+    loop.add_signal_handler(signal.SIGHUP, stop, signal.SIGHUP)
+    rc = await proc.wait()
+    relay.child_done.set()
+    info_task.cancel()
+    await relay.close()
+    return rc if rc >= 0 else 128 - rc
+
+
+def launch(args: argparse.Namespace) -> int:
+    """Start the kernel named by the connection file inside the sandbox (kernelspec entry)."""
+    policy = Policy(hide=tuple(args.hide), expose=tuple(args.expose), memory_mb=args.memory_mb,
+                    cpu_seconds=args.cpu_seconds, tmp_mb=args.tmp_mb, file_mb=args.file_mb,
+                    threads=args.threads, writable_cwd=args.writable_cwd)
+    connection_file, kernel_args = args.connection_file, list(args.kernel_args)
+    kernel = [sys.executable, "-m", "ipykernel_launcher"]
+
+    if os.environ.get(UNSAFE_ENV) == "1":
+        print(f"rl101.sandbox: WARNING: {UNSAFE_ENV}=1, running the kernel WITHOUT a sandbox "
+              "(student code can read the whole course and use the network)", file=sys.stderr)
+        _set_limits(policy)
+        os.execv(sys.executable, [*kernel, "-f", connection_file, *kernel_args])
+
+    try:
+        bw = find_bwrap()
+        with open(connection_file) as f:
+            info = json.load(f)
+        inner = {**info, "transport": "ipc", "ip": f"{KERNEL_DIR}/k"}
+        for i, ch in enumerate(_CHANNELS, start=1):
+            inner[f"{ch}_port"] = i
+        kernel_argv = [*kernel, "-f", f"{KERNEL_DIR}/kernel.json", *kernel_args]
+        cwd = os.getcwd()
+
+        def argv_for(connection_fd: int, info_fd: int) -> list[str]:
+            return bwrap_command(kernel_argv, policy=policy, cwd=cwd, bw=bw,
+                                 connection_fd=connection_fd, info_fd=info_fd)
+
+        argv_for(0, 1)  # refuse (SandboxError) before listening on anything
+        return asyncio.run(_serve(argv_for, json.dumps(inner).encode(), info, policy))
+    except SandboxError as exc:
+        print(f"rl101.sandbox: refusing to start the kernel: {exc}", file=sys.stderr)
+        return 70
+
+
+# ---------------------------------------------------------------------------------------------
+# Kernelspecs
+# ---------------------------------------------------------------------------------------------
+
+
+def _spec(name: str, policy: Policy, display_name: str | None) -> dict:
+    return {
+        "argv": [sys.executable, "-m", "rl101.sandbox", "launch", *policy.to_args(),
+                 "--", "{connection_file}"],
+        "display_name": display_name or f"Python 3 (rl101 sandbox: {name})",
+        "language": "python",
+        "interrupt_mode": "message",
+        "metadata": {"debugger": False, "rl101_sandbox": True},
+    }
+
+
+def _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd) -> Policy:
+    hidden = default_hidden_paths(course_root) if hide is None else [_real(p) for p in hide]
+    # A library directory that contains a hidden path (the repository root on sys.path, say)
+    # would show everything else in it: expose only the ones that do not.
+    exposed = [p for p in default_exposed_paths()
+               if not any(_is_within(_real(h), p) for h in (*hidden, *SYSTEM_HIDDEN))]
+    exposed = _dedupe([*exposed, *(_real(p) for p in expose)])
+    return Policy(hide=tuple(hidden), expose=tuple(exposed), memory_mb=memory_mb,
+                  cpu_seconds=cpu_seconds, tmp_mb=tmp_mb, writable_cwd=writable_cwd)
+
+
+def _kernels_dir(prefix, user: bool) -> Path:
+    if user:
+        from jupyter_core.paths import jupyter_data_dir
+
+        return Path(jupyter_data_dir()) / "kernels"
+    prefix = prefix or os.environ.get(KERNELSPEC_PREFIX_ENV) or sys.prefix
+    return Path(prefix) / "share" / "jupyter" / "kernels"
+
+
+def _write_spec(spec_dir: Path, spec: dict) -> None:
+    spec_dir.mkdir(parents=True, exist_ok=True)
+    target = spec_dir / "kernel.json"
+    text = json.dumps(spec, indent=1)
+    if target.exists() and target.read_text() == text:
+        return
+    fd, tmp = tempfile.mkstemp(dir=spec_dir, prefix=".kernel-", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, target)
+
+
+def install_kernelspec(prefix: str | os.PathLike | None = None, name: str = KERNEL_NAME, *,
+                       course_root: str | os.PathLike | None = None, memory_mb: int = 2048,
+                       cpu_seconds: int = 600, tmp_mb: int = 256,
+                       hide: list[str | os.PathLike] | None = None,
+                       expose: list[str | os.PathLike] = (), writable_cwd: bool = False,
+                       user: bool = False, display_name: str | None = None) -> Path:
+    """Write the sandboxed kernelspec ``name``; return its directory.
+
+    It goes to ``<prefix>/share/jupyter/kernels/<name>/kernel.json`` (``prefix`` defaults to
+    ``$RL101_KERNELSPEC_PREFIX`` or ``sys.prefix``, i.e. the virtual environment), or to the
+    user's Jupyter data directory with ``user=True``. ``hide`` defaults to
+    :func:`default_hidden_paths` of ``course_root``; the Python installation and ``rl101`` are
+    always exposed, ``expose`` adds paths (read-only).
+    """
+    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd)
+    spec_dir = _kernels_dir(prefix, user) / name
+    _write_spec(spec_dir, _spec(name, policy, display_name))
+    return spec_dir
+
+
+def ensure_kernelspec(course_root: str | os.PathLike, *, prefix: str | os.PathLike | None = None,
+                      memory_mb: int = 2048, cpu_seconds: int = 600, tmp_mb: int = 256,
+                      hide: list[str | os.PathLike] | None = None,
+                      expose: list[str | os.PathLike] = ()) -> str:
+    """Install (if needed) the sandboxed kernelspec for ``course_root``; return its name.
+
+    Meant for ``course/nbgrader_config.py``: the name carries a hash of the policy, so two
+    checkouts (or CI jobs) sharing one environment never overwrite each other's kernelspec, and
+    the function checks that Jupyter resolves the name to this very spec (a stale spec of the same
+    name earlier on the Jupyter path would otherwise win), failing loudly if not.
+    """
+    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, False)
+    digest = hashlib.sha256(json.dumps(policy.to_args()).encode()).hexdigest()[:10]
+    name = f"{KERNEL_NAME}-{digest}"
+    spec = _spec(name, policy, f"Python 3 (rl101 sandbox for {_real(course_root)})")
+    spec_dir = _kernels_dir(prefix, False) / name
+    try:
+        _write_spec(spec_dir, spec)
+    except PermissionError:
+        if prefix is not None or os.environ.get(KERNELSPEC_PREFIX_ENV):
+            raise
+        spec_dir = _kernels_dir(None, True) / name  # sys.prefix is read-only: the user's dir
+        _write_spec(spec_dir, spec)
+    from jupyter_client.kernelspec import KernelSpecManager
+
+    found = KernelSpecManager().find_kernel_specs().get(name)
+    if found is None or _real(found) != _real(spec_dir):
+        raise SandboxError(
+            f"wrote the sandbox kernelspec to {spec_dir}, but Jupyter resolves {name!r} to "
+            f"{found}; put {spec_dir.parent.parent} on JUPYTER_PATH or remove the other one"
+        )
+    return name
+
+
+# ---------------------------------------------------------------------------------------------
+# check
+# ---------------------------------------------------------------------------------------------
+
+_CHECK_SCRIPT = r"""
+import json, os, socket, sys
+r = {}
+try:
+    open(sys.argv[1]).read(); r["hidden_file"] = "READABLE"
+except OSError as e:
+    r["hidden_file"] = type(e).__name__
+try:
+    socket.create_connection(("127.0.0.1", int(sys.argv[2])), timeout=2).close()
+    r["host_port"] = "CONNECTED"
+except OSError as e:
+    r["host_port"] = type(e).__name__
+try:
+    open("/etc/rl101-sandbox-probe", "w"); r["write_root"] = "WRITABLE"
+except OSError as e:
+    r["write_root"] = type(e).__name__
+caps = [l.split()[1] for l in open("/proc/self/status") if l.startswith("CapEff")]
+r["capabilities"] = caps[0] if caps else "?"
+print(json.dumps(r))
+"""
+
+
+def check(kernel: str | None = None, verbose: bool = True) -> bool:
+    """Print whether bwrap is installed and isolates as it should; ``True`` if it does."""
+    say = print if verbose else (lambda *a, **k: None)
+    if os.environ.get(UNSAFE_ENV) == "1":
+        say(f"WARNING: {UNSAFE_ENV}=1 is set: sandboxed kernels run WITHOUT a sandbox")
+    try:
+        bw = find_bwrap()
+    except SandboxError as exc:
+        say(f"FAIL: {exc}")
+        return False
+    say(f"bwrap: {bw.path} ({bw.version}); user namespace: {bw.userns}; "
+        f"nested namespaces disabled: {bw.disable_userns}; tmpfs size limit: {bw.size}")
+    for p in bw.problems:
+        say(f"note: {p}")
+    ok = True
+    with tempfile.TemporaryDirectory(prefix="rl101-check-") as tmp, \
+            socket.socket() as server:
+        secret = os.path.join(tmp, "hidden", "secret.txt")
+        os.makedirs(os.path.dirname(secret))
+        Path(secret).write_text("secret")
+        os.makedirs(os.path.join(tmp, "cwd"))
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        policy = Policy(hide=(os.path.join(tmp, "hidden"),), expose=tuple(default_exposed_paths()),
+                        memory_mb=1024, cpu_seconds=20)
+        argv = bwrap_command([sys.executable, "-c", _CHECK_SCRIPT, secret,
+                              str(server.getsockname()[1])],
+                             policy=policy, cwd=os.path.join(tmp, "cwd"), bw=bw)
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=60,
+                              preexec_fn=lambda: _set_limits(policy))
+        if proc.returncode != 0:
+            say(f"FAIL: the sandbox did not run Python: {proc.stderr.strip()}")
+            return False
+        result = json.loads(proc.stdout.strip().splitlines()[-1])
+        expect = {"hidden_file": ("FileNotFoundError", "PermissionError"),
+                  "host_port": ("ConnectionRefusedError", "OSError", "TimeoutError"),
+                  "write_root": ("OSError", "PermissionError"), "capabilities": ("0" * 16,)}
+        for key, good in expect.items():
+            status = "ok" if result[key] in good else "FAIL"
+            ok &= status == "ok"
+            say(f"{status}: {key}: {result[key]}")
+    if kernel is not None:
+        ok &= _check_kernel(kernel, say)
+    say("sandbox OK" if ok else "sandbox NOT OK")
+    return ok
+
+
+def _check_kernel(name: str, say) -> bool:
+    import time
+
+    from jupyter_client.manager import start_new_kernel
+
+    t0 = time.perf_counter()
+    cwd = tempfile.mkdtemp(prefix="rl101-check-")
+    try:
+        km, kc = start_new_kernel(kernel_name=name, startup_timeout=60, cwd=cwd)
+    except Exception as exc:
+        say(f"FAIL: kernel {name!r} did not start: {exc}")
+        shutil.rmtree(cwd, ignore_errors=True)
+        return False
+    try:
+        t1 = time.perf_counter()
+        reply = kc.execute_interactive("import os; print(os.environ.get('RL101_SANDBOXED'))",
+                                       timeout=30, output_hook=lambda msg: None)
+        ok = reply["content"]["status"] == "ok"
+        say(f"{'ok' if ok else 'FAIL'}: kernel {name!r} started in {t1 - t0:.2f} s and ran code")
+        return ok
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel()
+        shutil.rmtree(cwd, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m rl101.sandbox", description=__doc__.split(
+        "\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("check", help="is bubblewrap installed and functional?")
+    p.add_argument("--kernel", help="also start this kernelspec and run code in it")
+
+    for name, helptext in (("launch", "start a kernel in the sandbox (kernelspec argv)"),
+                           ("install", "write the sandboxed kernelspec")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--memory-mb", type=int, default=2048,
+                       help="data (heap) limit per process, MiB (default 2048)")
+        p.add_argument("--cpu-seconds", type=int, default=600,
+                       help="CPU-time limit per process (default 600)")
+        p.add_argument("--tmp-mb", type=int, default=256, help="size of /tmp, MiB")
+        p.add_argument("--hide", action="append", default=[], metavar="PATH",
+                       help="also hide PATH (repeatable)")
+        p.add_argument("--expose", action="append", default=[], metavar="PATH",
+                       help="show PATH read-only even inside a hidden directory (repeatable)")
+        p.add_argument("--writable-cwd", action="store_true",
+                       help="let the kernel write to its working directory")
+        if name == "launch":
+            p.add_argument("--file-mb", type=int, default=256)
+            p.add_argument("--threads", type=int, default=1)
+            p.add_argument("connection_file")
+            p.add_argument("kernel_args", nargs=argparse.REMAINDER)
+        else:
+            p.add_argument("--course-root", help="the nbgrader course root to hide (with the "
+                           "repository holding it); home directories are hidden in any case")
+            p.add_argument("--name", default=KERNEL_NAME)
+            p.add_argument("--prefix", help="install under PREFIX/share/jupyter/kernels")
+            p.add_argument("--user", action="store_true", help="install for this user")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "check":
+        return 0 if check(kernel=args.kernel) else 1
+    if args.command == "launch":
+        return launch(args)
+    hide = [*default_hidden_paths(args.course_root), *args.hide]
+    spec_dir = install_kernelspec(args.prefix, args.name, course_root=args.course_root,
+                                  memory_mb=args.memory_mb, cpu_seconds=args.cpu_seconds,
+                                  tmp_mb=args.tmp_mb, hide=hide, expose=args.expose,
+                                  writable_cwd=args.writable_cwd, user=args.user)
+    print(f"installed kernelspec {args.name!r} in {spec_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
