@@ -14,6 +14,11 @@ exclude_patterns:
   - "**.ipynb_checkpoints"
   - README.md
   - test-artifacts
+  - .pytest_cache
+  - .ruff_cache
+  - .hypothesis
+  - .ci
+  - .git
 
 execute:
   execute_notebooks: cache

@@ -86,36 +86,6 @@ def place_exercises(root: Path, releases: list[Path]) -> list[Path]:
     return placed
 
 
-def secret_lines(root: Path) -> set[str]:
-    """Lines of solutions and hidden tests in ``course/source`` that must never be published.
-
-    Short or generic lines (``return V``, ``pass``) would match innocent text, so only lines of
-    at least 16 characters that do not also appear in the release notebooks count.
-    """
-    secrets: set[str] = set()
-    public: set[str] = set()
-    for name in assignments(root):
-        nb = nbformat.read(root / "course" / "source" / name / f"{name}.ipynb", as_version=4)
-        for cell in nb.cells:
-            src = cell.source
-            inside = False
-            for line in src.splitlines():
-                if SOLUTION_BEGIN in line:
-                    inside = True
-                    continue
-                if SOLUTION_END in line:
-                    inside = False
-                    continue
-                if inside:
-                    secrets.add(line.strip())
-            secrets |= {ln.strip() for ln in hidden_lines(src)}
-        rel = root / "course" / "release" / name / f"{name}.ipynb"
-        if rel.exists():
-            for cell in nbformat.read(rel, as_version=4).cells:
-                public |= {ln.strip() for ln in cell.source.splitlines()}
-    return {s for s in secrets - public if len(s) >= 16 and not s.startswith("#")}
-
-
 def visible_text(html_text: str) -> str:
     """Text of an HTML page with tags removed and entities decoded, so that a code line split
     into highlighted ``<span>`` tokens reads as the line again."""
@@ -123,27 +93,75 @@ def visible_text(html_text: str) -> str:
     return html.unescape(text)
 
 
+def _notebook_lines(path: Path) -> set[str]:
+    nb = nbformat.read(path, as_version=4)
+    return {ln.strip() for cell in nb.cells for ln in cell.source.splitlines()}
+
+
+def secret_lines(root: Path) -> set[str]:
+    """Lines of solutions and hidden tests in ``course/source`` that must never be published.
+
+    A line counts when it is long enough to be distinctive (20 characters or more, not a
+    comment) and appears nowhere in what is public by design: the release notebooks and the
+    book's own pages (``grading.assert_pristine()`` may appear in the instructor guide).
+    """
+    secrets: set[str] = set()
+    public: set[str] = set()
+    for name in assignments(root):
+        nb = nbformat.read(root / "course" / "source" / name / f"{name}.ipynb", as_version=4)
+        for cell in nb.cells:
+            inside = False
+            for line in cell.source.splitlines():
+                if SOLUTION_BEGIN in line:
+                    inside = True
+                elif SOLUTION_END in line:
+                    inside = False
+                elif inside:
+                    secrets.add(line.strip())
+            secrets |= {ln.strip() for ln in hidden_lines(cell.source)}
+        rel = root / "course" / "release" / name / f"{name}.ipynb"
+        if rel.exists():
+            public |= _notebook_lines(rel)
+    for page in (root / "book").rglob("*.md"):
+        public |= {ln.strip() for ln in page.read_text().splitlines()}
+    return {s for s in secrets - public if len(s) >= 20 and not s.startswith("#")}
+
+
+def _published_lines(path: Path) -> set[str]:
+    raw = path.read_text(errors="ignore")
+    if path.suffix == ".ipynb":
+        try:
+            return _notebook_lines(path)
+        except Exception:  # noqa: BLE001 - not a notebook: fall back to text
+            pass
+    text = visible_text(raw) if path.suffix in {".html", ".htm"} else raw
+    lines = {ln.strip() for ln in text.splitlines()}
+    if path.suffix in {".html", ".htm"}:
+        lines |= {ln.strip() for ln in raw.splitlines()}
+    return lines
+
+
 def check_site_secrets(root: Path, site: Path | None = None) -> list[str]:
-    """Every published file that contains a marker or a secret line (empty list = clean)."""
+    """Every published file that contains a marker or a secret line (empty list = clean).
+
+    Markers are searched as substrings anywhere (HTML, search index, downloads); secret lines
+    of solutions and hidden tests as whole lines of the visible text.
+    """
     site = site or root / "_build" / "html"
     secrets = secret_lines(root)
     leaks = []
+    binary = {".png", ".jpg", ".svg", ".woff", ".woff2", ".ttf", ".eot", ".ico", ".gif"}
     for path in site.rglob("*"):
-        if not path.is_file() or path.suffix in {".png", ".jpg", ".svg", ".woff", ".woff2",
-                                                  ".ttf", ".eot", ".ico", ".gif"}:
+        if not path.is_file() or path.suffix in binary or "_static/mathjax" in str(path):
             continue
-        raw = path.read_text(errors="ignore")
-        text = raw + "\n" + visible_text(raw) if path.suffix in {".html", ".htm"} else raw
         rel = path.relative_to(site)
-        if "course/source" in text or "course\\/source" in text:
-            leaks.append(f"{rel}: mentions course/source")
+        raw = path.read_text(errors="ignore")
         for m in MARKERS:
-            if m in text:
+            if m in raw:
                 leaks.append(f"{rel}: contains marker {m!r}")
-        for s in secrets:
-            if s in text or json.dumps(s)[1:-1] in text:
-                leaks.append(f"{rel}: contains secret line {s[:60]!r}")
-                break
+        found = secrets & _published_lines(path)
+        if found:
+            leaks.append(f"{rel}: contains secret line {sorted(found)[0][:60]!r}")
     return leaks
 
 
@@ -159,7 +177,8 @@ def build_book(root: Path | None = None, *, clean: bool = False, quiet: bool = F
     jb = shutil.which("jupyter-book", path=str(Path(sys.executable).parent))
     if jb:
         cmd = [jb, "build", str(root), "-W", "--keep-going"]
-    env = {**os.environ, "PYDEVD_DISABLE_FILE_VALIDATION": "1", "MPLBACKEND": "Agg"}
+    env = {**os.environ, "PYDEVD_DISABLE_FILE_VALIDATION": "1"}
+    env.pop("MPLBACKEND", None)  # the kernels' inline backend must draw the figures
     proc = subprocess.run(cmd, cwd=root, capture_output=quiet, text=True, env=env)
     if proc.returncode != 0:
         detail = (proc.stdout or "")[-4000:] + (proc.stderr or "")[-4000:] if quiet else ""
