@@ -641,3 +641,131 @@ def test_render_without_mode_warns():
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.render() is None
+
+
+# -- the first deck's perceptual maze and its variants ---------------------------------------
+def test_perceptual_maze_passes_check_env():
+    for env_id in envs.PARTIAL_ENV_IDS:
+        env = gym.make(env_id)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)
+        assert [str(w.message) for w in caught] == []
+        assert env.spec.max_episode_steps == 5000
+    for kwargs in ({"perception": "cells"}, {"variant": "wall_blocks"},
+                   {"variant": "goal_farther", "render_mode": "ansi"}):
+        env = gym.make("rl101/PerceptualMaze-v0", **kwargs).unwrapped
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env)
+        assert [str(w.message) for w in caught] == []
+
+
+def test_perceptual_maze_observations():
+    """Observation = 4-bit code of the blocked neighbours, bit d for direction d (N, E, S, W);
+    the position itself is hidden (empty info)."""
+    env = envs.PerceptualMazeEnv()
+    mdp = env.grid_mdp
+    assert env.observation_space == gym.spaces.Discrete(16)
+    assert mdp.grid == list(envs.PRESETS["maze"].layout)
+    # top-left corner: North and West blocked = 1 + 8; (1, 1): East is the wall at (1, 2)
+    assert env.observe(mdp.state(0, 0)) == 1 + 8
+    assert env.observe(mdp.state(1, 1)) == 2
+    assert env.observe(mdp.state(3, 4)) == 0  # in the open
+    assert env.observe(mdp.state(1, 8)) == 2 + 8  # the grid's edge East, a wall West
+    assert env.observe(mdp.state(0, 6)) == 1 + 2  # edge to the North, wall to the East
+    s, info = env.reset(seed=0)
+    assert info == {} and s == env.observe(env.position)
+    # walking into the goal pays 100 and ends the episode; every other step pays 0
+    env.position = mdp.state(1, 8)
+    obs, r, terminated, truncated, info = env.step(UP)
+    assert (r, terminated, truncated, info) == (100.0, True, False, {})
+    env.position = mdp.state(3, 4)
+    assert env.step(RIGHT)[1:3] == (0.0, False)
+    assert env.position == mdp.state(3, 5)
+    env.position = mdp.state(0, 0)
+    assert env.step(UP)[0] == 1 + 8 and env.position == mdp.state(0, 0)  # bumped
+    # "cells": free 0, blocked 1, goal 2 in base 3; the goal is visible next to it
+    cells = envs.PerceptualMazeEnv(perception="cells")
+    assert cells.observation_space == gym.spaces.Discrete(81)
+    # (1, 8): the goal North (2), the edge East (1), free South (0), a wall West (1)
+    assert cells.observe(mdp.state(1, 8)) == 2 * 1 + 1 * 3 + 0 * 9 + 1 * 27
+    # starts are uniform over the free cells, never the goal or a wall
+    starts = set()
+    for _ in range(600):
+        env.reset()
+        starts.add(env.position)
+    assert starts == set(np.flatnonzero(~mdp.terminal))
+    with pytest.raises(gym.error.ResetNeeded):
+        envs.PerceptualMazeEnv().step(0)
+
+
+def test_maze_variants():
+    original = envs.maze_mdp()
+    assert_same_mdp(original, envs.gridworld("maze"))
+    for name, spec in envs.MAZE_VARIANTS.items():
+        mdp = envs.maze_mdp(name)
+        assert mdp.shape == (54, 4)
+        (goal,) = np.flatnonzero(mdp.exits)
+        assert mdp.cell(goal) == spec["goal"]
+        for cell in spec["walls"]:
+            assert mdp.walls[mdp.state(*cell)]
+        V = value_iteration(mdp)[0]
+        live = ~mdp.terminal
+        assert np.all(V[live] > 0)  # the goal stays reachable from every free cell
+    # the blocking wall lengthens the way to the goal from (3, 5): 6 steps become 10 (via
+    # row 5); the reward 100 comes with the last step, so V = 100 gamma^(steps - 1)
+    V0, V1 = value_iteration(original)[0], value_iteration(envs.maze_mdp("wall_blocks"))[0]
+    s = original.state(3, 5)
+    assert_allclose([V0[s], V1[s]], [100 * 0.9**5, 100 * 0.9**9])
+    assert envs.maze_layout(layout=["..G", ".#."], goal=(1, 0), walls=[(0, 1)]) == [
+        ".#.", "G#."]
+
+
+def test_maze_schedule_switches_at_the_given_episode():
+    schedule = envs.maze_schedule("goal_nearby", 60)
+    assert schedule(0) is schedule(59)
+    assert schedule(60) is schedule(1000) and schedule(60) is not schedule(0)
+    assert schedule(0).unwrapped.variant == "original"
+    assert schedule(60).unwrapped.variant == "goal_nearby"
+    assert isinstance(schedule(0), gym.wrappers.TimeLimit)
+    position = envs.maze_schedule("wall_blocks", 180, observation="position")
+    assert position(200).observation_space == gym.spaces.Discrete(54)
+    assert position(200).unwrapped.mdp.walls[position(200).unwrapped.mdp.state(3, 7)]
+    assert "EnvSchedule" in repr(position)
+    position.close()
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda: envs.maze_mdp("goal_moves"), "unknown maze variant"),
+        (lambda: envs.maze_schedule("goal_nearby", 0), "switch_episode"),
+        (lambda: envs.maze_schedule("goal_nearby", 5, observation="full"), "observation"),
+        (lambda: envs.maze_layout(goal=(0, 7)), "on a wall"),
+        (lambda: envs.maze_layout(goal=(9, 9)), "outside"),
+        (lambda: envs.maze_layout(walls=[(0, 8)]), "on the goal"),
+        (lambda: envs.maze_layout("wall_blocks", layout=[".G"]), "custom layout"),
+        (lambda: envs.maze_layout(layout=["..", ".."]), "exactly one goal"),
+        (lambda: envs.PerceptualMazeEnv(perception="smell"), "perception"),
+        (lambda: envs.PerceptualMazeEnv(render_mode="human"), "render_mode"),
+        (lambda: envs.EnvSchedule({}), "non-empty"),
+        (lambda: envs.EnvSchedule({5: envs.PerceptualMazeEnv()}), "episode 0"),
+        (lambda: envs.EnvSchedule({0: "maze"}), "not a gymnasium.Env"),
+    ],
+)
+def test_maze_bad_input(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_perceptual_maze_renders():
+    env = gym.make("rl101/PerceptualMaze-v0", render_mode="ansi")
+    env.reset(seed=1)
+    env.step(RIGHT)
+    text = env.render()
+    assert text.count("@") == 1 and "sees" in text and "East" in text
+    env = gym.make("rl101/PerceptualMaze-v0", render_mode="rgb_array")
+    env.reset(seed=1)
+    img = env.render()
+    assert img.shape == (6 * 16, 9 * 16, 3) and img.dtype == np.uint8

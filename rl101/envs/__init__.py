@@ -25,7 +25,16 @@ id                                    environment
 ``rl101/MouseCheeseCat-v0``           ``gridworld("mouse")``
 ``rl101/WorkedGrid-v0``               ``gridworld("worked")``
 ``rl101/CliffWalking-v0``             ``gridworld("cliff")``
+``rl101/RandomWalk5-v0``              :func:`random_walk` ``(5)`` (Sutton & Barto 6.2)
+``rl101/RandomWalk19-v0``             :func:`random_walk` ``(19)`` (Sutton & Barto 7.1)
+``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (first deck's maze,
+                                      4-neighbour perception; not tabular: no ``P``)
 ====================================  =============================================
+
+:data:`ENV_IDS` lists the tabular ones (each has ``env.unwrapped.mdp`` and ``P``);
+:data:`PARTIAL_ENV_IDS` the partially observed ones. The first deck's non-stationary maze
+experiments: :func:`maze_schedule` (an ``episode -> env`` callable for the learners),
+:data:`MAZE_VARIANTS`, :func:`maze_mdp` (the fully observed maze), :class:`EnvSchedule`.
 
 ``gym.make("rl101/BookGrid-v0")`` needs ``import rl101.envs`` first (or the id
 ``"rl101.envs:rl101/BookGrid-v0"``). Behind ``gym.make``'s wrappers, read the table as
@@ -63,7 +72,17 @@ from rl101.envs.gridworld import (
     gridworld,
     policy_arrows,
 )
+from rl101.envs.maze import (
+    MAZE_VARIANTS,
+    PERCEPTIONS,
+    EnvSchedule,
+    PerceptualMazeEnv,
+    maze_layout,
+    maze_mdp,
+    maze_schedule,
+)
 from rl101.envs.tabular import TabularEnv, make_env, transition_table
+from rl101.envs.walks import RandomWalkEnv, random_walk, random_walk_values
 
 __all__ = [
     "ACTIONS",
@@ -76,8 +95,11 @@ __all__ = [
     "ENV_IDS",
     "FREE",
     "LEFT",
+    "MAZE_VARIANTS",
     "MOVES",
     "NORTH",
+    "PARTIAL_ENV_IDS",
+    "PERCEPTIONS",
     "PRESETS",
     "RIGHT",
     "ROLL",
@@ -88,23 +110,31 @@ __all__ = [
     "WALL",
     "WEST",
     "Dice21Env",
+    "EnvSchedule",
     "GridMDP",
     "GridPreset",
     "GridWorldEnv",
     "LittleMDPEnv",
+    "PerceptualMazeEnv",
+    "RandomWalkEnv",
     "TabularEnv",
     "dice21",
     "grid_values_to_array",
     "gridworld",
     "little_mdp",
     "make_env",
+    "maze_layout",
+    "maze_mdp",
+    "maze_schedule",
     "policy_arrows",
+    "random_walk",
+    "random_walk_values",
     "transition_table",
 ]
 
 _GRID = "rl101.envs.gridworld:GridWorldEnv"
 
-#: Every id this package registers -> the ``gymnasium.register`` arguments.
+#: Every tabular id this package registers -> the ``gymnasium.register`` arguments.
 ENV_IDS: dict[str, dict] = {
     "rl101/LittleMDP-v0": {
         "entry_point": "rl101.envs.classic:LittleMDPEnv", "max_episode_steps": 100,
@@ -127,13 +157,27 @@ ENV_IDS: dict[str, dict] = {
             ("CliffWalking", "cliff"),
         ]
     },
+    "rl101/RandomWalk5-v0": {
+        "entry_point": "rl101.envs.walks:RandomWalkEnv", "kwargs": {"n": 5},
+    },
+    "rl101/RandomWalk19-v0": {
+        "entry_point": "rl101.envs.walks:RandomWalkEnv", "kwargs": {"n": 19},
+    },
+}
+
+#: Registered environments that are not tabular MDPs (no ``mdp``, no ``P`` table).
+PARTIAL_ENV_IDS: dict[str, dict] = {
+    "rl101/PerceptualMaze-v0": {
+        "entry_point": "rl101.envs.maze:PerceptualMazeEnv", "max_episode_steps": 5000,
+    },
 }
 
 
 def _register_all() -> None:
-    """Register :data:`ENV_IDS` with Gymnasium, skipping ids already registered (a module
-    reload or a second import must not warn about re-registration)."""
-    for env_id, kwargs in ENV_IDS.items():
+    """Register :data:`ENV_IDS` and :data:`PARTIAL_ENV_IDS` with Gymnasium, skipping ids
+    already registered (a module reload or a second import must not warn about
+    re-registration)."""
+    for env_id, kwargs in {**ENV_IDS, **PARTIAL_ENV_IDS}.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, **kwargs)
 
