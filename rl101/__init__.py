@@ -2,7 +2,10 @@
 
 Submodules: ``mdp`` (finite MDPs), ``envs`` (the lectures' environments, gymnasium-registered),
 ``dp`` (policy evaluation, policy and value iteration), ``lp`` (linear programming),
-``mc`` (Monte Carlo evaluation), ``grading`` (helpers for the exercise notebooks' tests).
+``mc`` (Monte Carlo evaluation), ``td`` (TD(0), model-based learning from episodes),
+``control`` (Q-learning, SARSA, expected SARSA), ``traces`` (TD(lambda), SARSA(lambda),
+Watkins's Q(lambda)), ``schedules`` (step-size and exploration schedules), ``grading``
+(helpers for the exercise notebooks' tests).
 """
 
 __version__ = "0.1.0"
