@@ -325,7 +325,8 @@ def policy_iteration(
     ----------
     policy : (S,) ints or (S, A), optional
         Initial policy; default: greedy with respect to the immediate reward (``V = 0``).
-        With ``gamma = 1`` it must terminate from every state.
+        A stochastic (S, A) policy is evaluated and improved once to give the first
+        deterministic policy. With ``gamma = 1`` it must terminate from every state.
     method : "linear" or "iterative"
         How each policy is evaluated.
 
@@ -341,7 +342,9 @@ def policy_iteration(
     if policy is None:
         pi = greedy_policy(mdp, np.zeros(S))
     elif np.ndim(policy) == 2:
-        pi = as_policy_matrix(policy, S, A).argmax(axis=1)
+        # a stochastic start (e.g. the deck's uniform policy): evaluate it, then improve it
+        policy = as_policy_matrix(policy, S, A)
+        pi = greedy_policy(mdp, policy_evaluation(mdp, policy, method=method, tol=tol))
     else:
         pi = check_deterministic(policy, S, A).copy()
     policies, values = [pi.copy()], []
