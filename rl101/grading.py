@@ -147,8 +147,8 @@ def _index(shape, flat_i: int) -> str:
     return "[" + ", ".join(_str(i) for i in reversed(idx)) + "]"
 
 
-def _fmt(v: float) -> str:
-    return f"{v:.4g}" if _abs(v) < 1e4 else f"{v:.4e}"
+def _fmt(v: float, digits: int = 4) -> str:
+    return f"{v:.{digits}g}" if _abs(v) < 1e4 else f"{v:.{digits}e}"
 
 
 def check_close(
@@ -183,7 +183,10 @@ def check_close(
     lines = []
     for i, a, e in bad[:3]:
         where = _index(want, i) if _len(want) else ""
-        lines.append(f"{name}{where} = {_fmt(a)}, expected {_fmt(e)}")
+        digits = 4
+        while _fmt(a, digits) == _fmt(e, digits) and digits < 15:
+            digits += 2  # show enough digits for the difference to be visible
+        lines.append(f"{name}{where} = {_fmt(a, digits)}, expected {_fmt(e, digits)}")
     more = f" (and {_len(bad) - 3} more)" if _len(bad) > 3 else ""
     msg = "; ".join(lines) + more + f". Largest error {_fmt(worst)}, tolerance {atol:g}."
     text = hint(act, exp) if callable(hint) else hint
@@ -192,7 +195,8 @@ def check_close(
     raise GradingError(msg)
 
 
-def check_equal(actual: Any, expected: Any, *, name: str = "result", hint: str | None = None):
+def check_equal(actual: Any, expected: Any, *, name: str = "result",
+                hint: str | Callable[[Any, Any], str | None] | None = None):
     """Assert exact equality of integer-valued arrays (policies) or scalars."""
     exp = _array(expected, dtype=_float64, copy=True)
     act = as_array(actual, tuple(exp.shape), name=name)
@@ -202,8 +206,9 @@ def check_equal(actual: Any, expected: Any, *, name: str = "result", hint: str |
         i, a, e = bad[0]
         where = _index(tuple(exp.shape), i) if exp.ndim else ""
         msg = f"{name}{where} = {_fmt(a)}, expected {_fmt(e)} ({_len(bad)} entries differ)."
-        if hint:
-            msg += " " + hint
+        text = hint(act, exp) if callable(hint) else hint
+        if text:
+            msg += " " + text
         raise GradingError(msg)
 
 
@@ -341,7 +346,9 @@ def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
         if m not in _sys.modules:
             try:
                 if importlib.util.find_spec(m) is not None:  # a module not imported yet
-                    __import__(m)
+                    with redirect_stderr(io.StringIO()), warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        __import__(m)
             except (ImportError, ValueError):
                 pass
         if m in _sys.modules:
