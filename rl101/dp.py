@@ -363,14 +363,9 @@ def policy_iteration(
     raise ValueError(f"policy iteration did not converge in {max_iter} iterations")
 
 
-def value_iteration_sweeps(mdp: MDP, *, V0=None) -> Iterator[tuple[np.ndarray, float]]:
-    r"""Value iteration as a generator: yields ``(V_{k+1}, ||V_{k+1} - V_k||_inf)`` forever.
-
-    .. math:: V_{k+1}(s) = \max_a \sum_{s'} P(s, a, s') [R(s, a, s') + \gamma V_k(s')]
-
-    Synchronous sweeps; the yielded array is reused between steps, copy it to keep it.
-    Buffers are allocated once, so a sweep costs one sparse mat-vec plus O(S A) work.
-    """
+def _sweeps(mdp: MDP, V0=None) -> Iterator[tuple[np.ndarray, float, float]]:
+    """Synchronous Bellman optimality sweeps yielding ``(V_{k+1}, lo, hi)`` where ``lo`` and
+    ``hi`` are the min and max of ``V_{k+1} - V_k``. Buffers are allocated once."""
     S, A = mdp.shape
     V = _start_values(mdp, V0)
     V_new = np.empty(S)
@@ -385,10 +380,21 @@ def value_iteration_sweeps(mdp: MDP, *, V0=None) -> Iterator[tuple[np.ndarray, f
             np.maximum(V_new, Q2[:, a], out=V_new)
         V_new[term] = 0.0
         np.subtract(V_new, V, out=diff)
-        np.abs(diff, out=diff)
-        delta = float(diff.max()) if S else 0.0
+        lo, hi = (float(diff.min()), float(diff.max())) if S else (0.0, 0.0)
         V, V_new = V_new, V
-        yield V, delta
+        yield V, lo, hi
+
+
+def value_iteration_sweeps(mdp: MDP, *, V0=None) -> Iterator[tuple[np.ndarray, float]]:
+    r"""Value iteration as a generator: yields ``(V_{k+1}, ||V_{k+1} - V_k||_inf)`` forever.
+
+    .. math:: V_{k+1}(s) = \max_a \sum_{s'} P(s, a, s') [R(s, a, s') + \gamma V_k(s')]
+
+    Synchronous sweeps; the yielded array is reused between steps, copy it to keep it.
+    Buffers are allocated once, so a sweep costs one sparse mat-vec plus O(S A) work.
+    """
+    for V, lo, hi in _sweeps(mdp, V0):
+        yield V, max(-lo, hi)
 
 
 def value_iteration(
@@ -398,6 +404,7 @@ def value_iteration(
     max_iter: int = 1_000_000,
     V0=None,
     keep_history: bool = False,
+    stop: str = "sup",
 ) -> Solution:
     r"""Value iteration with the decks' stopping rule.
 
@@ -410,6 +417,17 @@ def value_iteration(
     ``deltas`` (one per sweep), ``threshold`` and, with ``keep_history=True``, ``history``:
     the list of iterates ``V_1, V_2, ...`` for figures.
 
+    ``stop="span"`` uses the span seminorm instead (the rule of MDPToolbox): stop when
+    :math:`\operatorname{sp}(V_{k+1} - V_k) = \max - \min < \epsilon (1-\gamma)/\gamma` and
+    return the midpoint of MacQueen's bounds,
+
+    .. math:: V = V_{k+1} + \frac{\gamma}{1 - \gamma} \cdot
+              \frac{\max(V_{k+1} - V_k) + \min(V_{k+1} - V_k)}{2},
+
+    which is also within :math:`\epsilon/2` of :math:`V^*` but often needs far fewer sweeps:
+    the span shrinks at the chain's mixing rate, the sup norm only like :math:`\gamma^k`
+    (MacQueen 1966; Puterman 1994, section 6.6). Needs ``gamma < 1``.
+
     With ``gamma = 1`` the MDP must be episodic; convergence then needs every policy to
     terminate or the non-terminating ones to be bad (stochastic shortest path conditions,
     Bertsekas & Tsitsiklis 1991); ``max_iter`` guards the loop.
@@ -418,15 +436,22 @@ def value_iteration(
     """
     if mdp.gamma == 1 and not mdp.terminal.any():
         raise ValueError("value iteration with gamma = 1 needs an episodic MDP (terminal states)")
+    if stop not in ("sup", "span"):
+        raise ValueError(f"stop must be 'sup' or 'span'; got {stop!r}")
+    if stop == "span" and mdp.gamma == 1:
+        raise ValueError("stop='span' needs gamma < 1 (MacQueen's bounds divide by 1 - gamma)")
     threshold = stop_threshold(mdp.gamma, tol)
+    if stop == "span" and mdp.gamma > 0:
+        threshold = tol * (1 - mdp.gamma) / mdp.gamma
     deltas: list[float] = []
     history: list[np.ndarray] = []
-    V = None
-    for k, (V, delta) in enumerate(value_iteration_sweeps(mdp, V0=V0), start=1):
+    V, lo, hi = None, 0.0, 0.0
+    for k, (V, lo, hi) in enumerate(_sweeps(mdp, V0), start=1):
+        delta = max(-lo, hi)
         deltas.append(delta)
         if keep_history:
             history.append(V.copy())
-        if delta < threshold:
+        if (hi - lo if stop == "span" else delta) < threshold:
             break
         if k >= max_iter:
             raise ValueError(
@@ -434,8 +459,11 @@ def value_iteration(
                 f"change {delta:.3g}, threshold {threshold:.3g})"
             )
     V = V.copy()
+    if stop == "span" and 0 < mdp.gamma < 1:
+        V += mdp.gamma / (1 - mdp.gamma) * 0.5 * (hi + lo)
+        V[mdp.terminal] = 0.0
     pi = greedy_policy(mdp, V)
-    info = {"n_iter": len(deltas), "deltas": deltas, "threshold": threshold}
+    info = {"n_iter": len(deltas), "deltas": deltas, "threshold": threshold, "stop": stop}
     if keep_history:
         info["history"] = history
     return Solution(V, pi, info)

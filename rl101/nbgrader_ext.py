@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+
+import nbformat
 
 from nbclient.exceptions import DeadKernelError
 from nbformat.notebooknode import NotebookNode, from_dict
@@ -53,6 +56,21 @@ def error_output(ename: str, evalue: str) -> NotebookNode:
 class RestoreCells(NbGraderPreprocessor):
     """Restore deleted locked/test cells and neutralise renamed ones (see module docs)."""
 
+    def _source_order(self, resources, notebook_id: str, assignment_id: str) -> dict[str, int]:
+        """grade_id -> position in the instructor's source notebook (the gradebook does not
+        record cell order)."""
+        try:
+            from nbgrader.coursedir import CourseDirectory
+
+            cd = CourseDirectory(config=self.config)
+            path = os.path.join(cd.format_path(cd.source_directory, ".", assignment_id),
+                                f"{notebook_id}.ipynb")
+            src = nbformat.read(path, as_version=4)
+        except Exception:  # noqa: BLE001 - fall back to the gradebook's order
+            return {}
+        return {_meta(c).get("grade_id"): i for i, c in enumerate(src.cells)
+                if _meta(c).get("grade_id")}
+
     def preprocess(self, nb, resources):
         notebook_id = resources["nbgrader"]["notebook"]
         assignment_id = resources["nbgrader"]["assignment"]
@@ -62,7 +80,9 @@ class RestoreCells(NbGraderPreprocessor):
                 notebook = gb.find_notebook(notebook_id, assignment_id)
             except MissingEntry:
                 return nb, resources
-            source_cells = sorted(notebook.source_cells, key=lambda c: c.id)
+            source_cells = list(notebook.source_cells)
+            order_hint = self._source_order(resources, notebook_id, assignment_id)
+            source_cells.sort(key=lambda c: order_hint.get(c.name, len(order_hint)))
             grade = {c.name: c for c in notebook.grade_cells}
             solution = {c.name for c in notebook.solution_cells}
             known = [c.name for c in source_cells]

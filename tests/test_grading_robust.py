@@ -30,7 +30,7 @@ def _first(nb, *, solution: bool):
 def _with_code(root, extra: str):
     nb = solved_notebook(root, ASSIGNMENT)
     cell = _first(nb, solution=True)
-    cell.source += "\n" + extra
+    cell.source = extra + "\n" + cell.source  # before the solution: its exercise is lost
     return nb
 
 
