@@ -331,6 +331,9 @@ class SizeResult:
     pi: np.ndarray = field(repr=False)
     V_span: np.ndarray = field(repr=False)
     V_span_prev: np.ndarray = field(repr=False)
+    lib_span_s: float = np.nan
+    lib_span_iters: int = 0
+    lib_span_err: float = np.nan
     peer: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -358,9 +361,13 @@ def run_size(S: int, args: argparse.Namespace, *, peer_ok: bool,
     span_s, (V_span, V_span_prev, span_iters) = time_runs(
         lambda: rl101_span_rule(mdp, tol=args.tol, max_iter=args.max_iter), repeat=repeat
     )
+    lib_s, lib = time_runs(
+        lambda: value_iteration(mdp, tol=args.tol, max_iter=args.max_iter, stop="span"),
+        repeat=repeat)
     res = SizeResult(S, int(mdp.P_flat.nnz), build_s, validate_s, np.nan, np.nan, vi_s,
                      int(sol.info["n_iter"]), span_s, span_iters, sol.V, sol.pi, V_span,
-                     V_span_prev)
+                     V_span_prev, lib_s, int(lib.info["n_iter"]),
+                     float(np.max(np.abs(lib.V - sol.V))))
     if peer_ok:
         densify = 8 * S * S  # the float64 (S, S) array that the peer's validation broadcasts
         if densify > args.densify_skip_gb * 2**30:
@@ -499,6 +506,12 @@ def build_table(results: Sequence[SizeResult], args: argparse.Namespace,
         [f"{_fmt_time(r.span_s)} ({r.span_iters})" for r in results])
     row("rl101 span rule / peer run()",
         [ratio(r.span_s, peer(r, "loop"), "run_s") for r in results])
+    row("rl101 value_iteration(stop='span'): time (sweeps)",
+        [f"{_fmt_time(r.lib_span_s)} ({r.lib_span_iters})" for r in results])
+    row("rl101 value_iteration(stop='span') / peer run()",
+        [ratio(r.lib_span_s, peer(r, "loop"), "run_s") for r in results])
+    row("max abs(V stop='span' - V stop='sup') [both within tol/2 of V*]",
+        [f"{r.lib_span_err:.2g}" for r in results])
 
     def vdiff(r: SizeResult, which: str) -> str:
         d = peer(r, "loop")

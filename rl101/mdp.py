@@ -93,6 +93,10 @@ class MDP:
             n_actions = n_rows // n_states
             P.sum_duplicates()
             P.sort_indices()
+            if P.nnz < 2**31 and max(P.shape) < 2**31 and P.indices.dtype != np.int32:
+                # int32 indices: 20% faster mat-vecs at 10^6 states and less memory
+                P = sp.csr_array((P.data, P.indices.astype(np.int32),
+                                  P.indptr.astype(np.int32)), shape=P.shape)
         else:
             P = np.asarray(P, dtype=float)
             if P.ndim != 3 or P.shape[0] != P.shape[2]:
