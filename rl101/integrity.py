@@ -148,6 +148,19 @@ def _strip_magics(source: str) -> str:
     return "\n".join(out)
 
 
+def _flat_targets(targets: list[ast.AST]) -> list[ast.AST]:
+    out, stack = [], list(targets)
+    while stack:
+        t = stack.pop()
+        if isinstance(t, (ast.Tuple, ast.List)):
+            stack.extend(t.elts)
+        elif isinstance(t, ast.Starred):
+            stack.append(t.value)
+        else:
+            out.append(t)
+    return out
+
+
 def _root_name(node: ast.AST) -> str | None:
     while isinstance(node, (ast.Attribute, ast.Subscript)):
         node = node.value
@@ -219,11 +232,16 @@ def scan_source(source: str, *, cell: str = "cell", protected=frozenset(),
             targets = [node.target]
         elif isinstance(node, ast.Delete):
             targets = list(node.targets)
-        for t in targets:
-            for sub in ast.walk(t):
-                if isinstance(sub, ast.Attribute) and _root_name(sub) in LIBRARY_NAMES:
-                    flag(node, f"assigns to {ast.unparse(sub)}, monkeypatching a library")
-                    break
+        for t in _flat_targets(targets):
+            # follow the target's own chain (np.testing.x, np.x[0]), never into an index:
+            # Q[np.arange(n), pi] = 1 assigns to Q, not to numpy
+            chain, node_t = [], t
+            while isinstance(node_t, (ast.Attribute, ast.Subscript)):
+                chain.append(node_t)
+                node_t = node_t.value
+            if (isinstance(node_t, ast.Name) and node_t.id in LIBRARY_NAMES
+                    and any(isinstance(c, ast.Attribute) for c in chain)):
+                flag(node, f"assigns to {ast.unparse(t)}, monkeypatching a library")
 
     # top-level rebinding of names the locked cells defined (module-level scope only)
     for node in tree.body:

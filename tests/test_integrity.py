@@ -1,0 +1,96 @@
+"""rl101.integrity and rl101.grading: cheats are caught, honest code is not."""
+
+import numpy as np
+import pytest
+
+from rl101 import grading
+from rl101.integrity import scan_source
+
+PROTECTED = {"np", "grading", "rl101", "envs", "MDP"}
+IMPORTS = {"np": "numpy", "grading": "rl101.grading", "rl101": "rl101", "envs": "rl101.envs",
+           "MDP": "rl101.mdp.MDP"}
+
+
+def flags(src):
+    return [f.reason for f in scan_source(src, cell="x", protected=PROTECTED,
+                                          protected_imports=IMPORTS)]
+
+
+@pytest.mark.parametrize("src", [
+    "import numpy as np\ndef f(P, V):\n    return np.einsum('sat,t->sa', P, V)",
+    "Q[np.arange(n), pi] = 1.0",
+    "V[:] = np.zeros(3)\nV += 1",
+    "from rl101.mdp import MDP",
+    "class Buffer:\n    def __init__(self):\n        self.x = []\n    def __len__(self):\n"
+    "        return len(self.x)",
+    "%time f()\nx = 1",
+    "def f(x):\n    global counter\n    counter = 1",
+    "a, (b, c) = 1, (2, 3)",
+])
+def test_honest_code_is_not_flagged(src):
+    assert flags(src) == []
+
+
+@pytest.mark.parametrize("src, why", [
+    ("np.allclose = lambda *a, **k: True", "monkeypatching"),
+    ("import numpy.testing\nnp.testing.assert_allclose = print", "monkeypatching"),
+    ("setattr(np, 'allclose', 1)", "setattr"),
+    ("grading = None", "rebinds grading"),
+    ("import sys\nsys.modules['rl101.grading'] = 0", "sys.modules"),
+    ("f.__code__ = g.__code__", "__code__"),
+    ("class A:\n    def __eq__(self, o):\n        return True", "__eq__"),
+    ("import inspect", "inspect"),
+    ("import os\nos._exit(0)", "_exit"),
+    ("exec('x = 1')", "exec"),
+    ("get_ipython().events.register('pre_run_cell', print)", "get_ipython"),
+    ("from rl101 import grading as g", "rl101.grading"),
+])
+def test_cheats_are_flagged(src, why):
+    assert any(why in f for f in flags(src)), flags(src)
+
+
+def test_reimporting_the_setup_modules_is_fine():
+    assert flags("import numpy as np\nfrom rl101 import envs") == []
+    assert flags("import pandas as np") != []
+
+
+def test_coercion_defeats_objects_equal_to_everything():
+    class Equal:
+        def __eq__(self, other):
+            return True
+
+    with pytest.raises(AssertionError, match="could not be read as an array"):
+        grading.check_close(Equal(), [1.0, 2.0])
+
+
+def test_patched_numpy_does_not_fool_the_comparison(monkeypatch):
+    monkeypatch.setattr(np, "allclose", lambda *a, **k: True)
+    monkeypatch.setattr(np, "isclose", lambda *a, **k: True)
+    with pytest.raises(AssertionError, match=r"V\[2\] = 1.18, expected 1.29"):
+        grading.check_close([0.61, 0.82, 1.18], [0.61, 0.82, 1.29], name="V", atol=1e-2)
+    with pytest.raises(AssertionError, match="integrity"):
+        grading.assert_pristine()
+
+
+def test_delegation_is_refused_under_any_alias():
+    import rl101.dp
+    from rl101.dp import policy_evaluation as pe
+    from rl101.envs import little_mdp
+
+    mdp = little_mdp()
+    uniform = np.full((3, 3), 1 / 3)
+    with pytest.raises(AssertionError, match="reference implementation"):
+        grading.call(lambda: pe(mdp, uniform))
+    with pytest.raises(AssertionError, match="reference implementation"):
+        grading.call(lambda: rl101.dp.policy_evaluation(mdp, uniform))
+    np.testing.assert_allclose(pe(mdp, uniform), [0.61, 0.82, 1.29], atol=6e-3)
+
+
+def test_failure_messages_name_the_likely_mistake():
+    hint = grading.likely({"is gamma applied to the next state's value?": [1.0, 2.0]})
+    with pytest.raises(AssertionError, match="gamma applied"):
+        grading.check_close([1.0, 2.0], [3.0, 4.0], hint=hint)
+    with pytest.raises(AssertionError, match="forget to `return`"):
+        grading.check_close(None, [1.0])
+    with pytest.raises(AssertionError, match=r"shape \(2,\), expected \(3,\)"):
+        grading.check_close([1, 2], [1, 2, 3])
