@@ -116,14 +116,23 @@ class RestoreCells(NbGraderPreprocessor):
                                  "metadata": {"nbgrader": meta}})
                 if sc.cell_type == "code":
                     new.update(outputs=[], execution_count=None)
-                # position: after the nearest earlier source cell that is present
-                pos = 0
-                for name in known[: order[sc.name]][::-1]:
-                    idx = next((i for i, c in enumerate(nb.cells)
-                                if _meta(c).get("grade_id") == name), None)
-                    if idx is not None:
-                        pos = idx + 1
-                        break
+                # position: just before the nearest later source cell that is present (so a
+                # test lands after its solution even if that solution cell was renamed),
+                # else after the nearest earlier one, else at the end
+                def index_of(name):
+                    return next((i for i, c in enumerate(nb.cells)
+                                 if _meta(c).get("grade_id") == name), None)
+
+                pos = len(nb.cells)
+                later = [index_of(n) for n in known[order[sc.name] + 1:]]
+                later = [i for i in later if i is not None]
+                if later:
+                    pos = later[0]
+                else:
+                    earlier = [index_of(n) for n in known[: order[sc.name]]]
+                    earlier = [i for i in earlier if i is not None]
+                    if earlier:
+                        pos = earlier[-1] + 1
                 nb.cells.insert(pos, new)
                 restored.append(sc.name)
         if restored or demoted:

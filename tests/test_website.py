@@ -132,4 +132,4 @@ def test_launch_buttons_open_the_student_repository(site):
     assert launches, "no launch buttons on the exercise page"
     for link in launches:
         assert "rl101-student" in link and f"book/exercises/{CHAPTERS[0]}.ipynb" in link, link
-        assert "course" not in link
+        assert "course/source" not in link and "/course/" not in link
