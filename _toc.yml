@@ -15,6 +15,18 @@ parts:
       - file: book/03-policy-iteration
         sections:
           - file: book/exercises/03-policy-iteration
+  - caption: Learning from experience
+    numbered: true
+    chapters:
+      - file: book/04-td-learning
+        sections:
+          - file: book/exercises/04-td-learning
+      - file: book/05-q-learning-sarsa
+        sections:
+          - file: book/exercises/05-q-learning-sarsa
+      - file: book/06-eligibility-traces
+        sections:
+          - file: book/exercises/06-eligibility-traces
   - caption: For instructors
     chapters:
       - file: book/instructor-guide
