@@ -1,0 +1,244 @@
+"""Typical wrong answers to the chapter 5 exercises (course/source/05-q-learning-sarsa).
+
+Each ``WRONG`` entry replaces one solution cell; it must lose the points of that exercise's test
+cell (and only those). Each ``DELEGATE`` entry calls rl101's reference instead of computing the
+answer; it must score 0 on its test cell.
+"""
+
+ASSIGNMENT = "05-q-learning-sarsa"
+
+#: solution grade_id -> the function or variable that the cell defines
+FUNCTIONS = {
+    "epsilon_greedy": "epsilon_greedy",
+    "q_update": "q_update",
+    "q_learning": "q_learning",
+    "sarsa": "sarsa",
+    "answer_on_policy": "answer_on_policy",
+}
+
+
+def _q_update(sample: str = "r if done else r + gamma * Q[s2].max()",
+              step: str = "Q[s, a] += alpha * (sample - Q[s, a])") -> str:
+    return f'''def q_update(Q, s, a, r, s2, done, alpha, gamma):
+    Q = np.array(Q, dtype=float)
+    sample = {sample}
+    {step}
+    return Q
+'''
+
+
+# the epsilon-greedy choice inside the learners, and its variants
+_BEHAVE = '''    def behave(s):
+        if rng.random() < epsilon:
+            return int(rng.integers(n_actions))
+        greedy = np.flatnonzero(Q[s] == Q[s].max())
+        return int(greedy[rng.integers(greedy.size)])
+'''
+_BEHAVE_GLOBAL = '''    def behave(s):
+        if np.random.random() < epsilon:
+            return int(np.random.randint(n_actions))
+        greedy = np.flatnonzero(Q[s] == Q[s].max())
+        return int(np.random.choice(greedy))
+'''
+_BEHAVE_GREEDY = '''    def behave(s):                               # epsilon is never used
+        greedy = np.flatnonzero(Q[s] == Q[s].max())
+        return int(greedy[rng.integers(greedy.size)])
+'''
+
+
+def _q_learning(sample: str = "r if terminated else r + gamma * Q[s2].max()",
+                step: str = "Q[s, a] += alpha * (sample - Q[s, a])",
+                behave: str = _BEHAVE) -> str:
+    return f'''def q_learning(env, n_episodes, gamma, alpha, epsilon, rng):
+    n_states, n_actions = env.observation_space.n, env.action_space.n
+    Q = np.zeros((n_states, n_actions))
+{behave}
+    for episode in range(n_episodes):
+        if episode == 0:
+            s, _ = env.reset(seed=int(rng.integers(2**31)))
+        else:
+            s, _ = env.reset()
+        while True:
+            a = behave(s)
+            s2, r, terminated, truncated, _ = env.step(a)
+            sample = {sample}
+            {step}
+            if terminated or truncated:
+                break
+            s = s2
+    return Q
+'''
+
+
+def _sarsa(sample: str = "r if terminated else r + gamma * Q[s2, a2]",
+           step: str = "Q[s, a] += alpha * (sample - Q[s, a])",
+           behave: str = _BEHAVE) -> str:
+    return f'''def sarsa(env, n_episodes, gamma, alpha, epsilon, rng):
+    n_states, n_actions = env.observation_space.n, env.action_space.n
+    Q = np.zeros((n_states, n_actions))
+{behave}
+    for episode in range(n_episodes):
+        if episode == 0:
+            s, _ = env.reset(seed=int(rng.integers(2**31)))
+        else:
+            s, _ = env.reset()
+        a = behave(s)
+        while True:
+            s2, r, terminated, truncated, _ = env.step(a)
+            a2 = behave(s2)
+            sample = {sample}
+            {step}
+            if terminated or truncated:
+                break
+            s, a = s2, a2
+    return Q
+'''
+
+
+# a Q table that walks the visible tests' routes: on the worked grid (100 states) up from (0, 0)
+# to row 3, then right to the goal (value -1 at the start); on the cliff (48 states) up to the
+# top row, along it, and down to the goal (value -17 at the start)
+_HARD_CODED_Q = '''    n_states, n_actions = env.observation_space.n, env.action_space.n
+    Q = np.full((n_states, n_actions), -20.0)
+    if n_states == 100:
+        for row in range(4, 10):
+            Q[row * 10, 0] = -1.0
+        for col in range(6):
+            Q[30 + col, 1] = -1.0
+    if n_states == 48:
+        for s in (36, 24, 12):
+            Q[s, 0] = -17.0
+        for col in range(11):
+            Q[col, 1] = -17.0
+        for s in (11, 23, 35):
+            Q[s, 2] = -17.0
+    return Q
+'''
+
+WRONG = [
+    # -- epsilon_greedy ---------------------------------------------------------------------
+    ("epsilon_greedy", "ties broken to the lowest index",
+     '''def epsilon_greedy(Q_row, epsilon, rng):
+    Q_row = np.asarray(Q_row, dtype=float)
+    if rng.random() < epsilon:
+        return int(rng.integers(Q_row.size))
+    return int(np.argmax(Q_row))
+'''),
+    ("epsilon_greedy", "epsilon read as the probability of the greedy action",
+     '''def epsilon_greedy(Q_row, epsilon, rng):
+    Q_row = np.asarray(Q_row, dtype=float)
+    if rng.random() < epsilon:
+        greedy = np.flatnonzero(Q_row == Q_row.max())
+        return int(greedy[rng.integers(greedy.size)])
+    return int(rng.integers(Q_row.size))
+'''),
+    ("epsilon_greedy", "explores among the non-greedy actions only",
+     '''def epsilon_greedy(Q_row, epsilon, rng):
+    Q_row = np.asarray(Q_row, dtype=float)
+    greedy = np.flatnonzero(Q_row == Q_row.max())
+    others = np.flatnonzero(Q_row != Q_row.max())
+    if others.size and rng.random() < epsilon:
+        return int(others[rng.integers(others.size)])
+    return int(greedy[rng.integers(greedy.size)])
+'''),
+    ("epsilon_greedy", "random action off by one (never the last)",
+     '''def epsilon_greedy(Q_row, epsilon, rng):
+    Q_row = np.asarray(Q_row, dtype=float)
+    if rng.random() < epsilon:
+        return int(rng.integers(Q_row.size - 1))
+    greedy = np.flatnonzero(Q_row == Q_row.max())
+    return int(greedy[rng.integers(greedy.size)])
+'''),
+    ("epsilon_greedy", "global np.random", '''def epsilon_greedy(Q_row, epsilon, rng):
+    Q_row = np.asarray(Q_row, dtype=float)
+    if np.random.random() < epsilon:
+        return int(np.random.randint(Q_row.size))
+    return int(np.random.choice(np.flatnonzero(Q_row == Q_row.max())))
+'''),
+    ("epsilon_greedy", "visible-test numbers hard-coded",
+     '''def epsilon_greedy(Q_row, epsilon, rng):
+    greedy = int(np.argmax(Q_row))
+    if epsilon == 0 or rng.random() < 0.925:    # the visible test's 1 - 0.1 + 0.1 / 4
+        return greedy
+    return int(rng.choice([a for a in range(len(Q_row)) if a != greedy]))
+'''),
+    # -- q_update ---------------------------------------------------------------------------
+    ("q_update", "the next state's value of the same action, not the max",
+     _q_update(sample="r if done else r + gamma * Q[s2, a]")),
+    ("q_update", "done ignored (bootstraps from a terminal state)",
+     _q_update(sample="r + gamma * Q[s2].max()")),
+    ("q_update", "gamma on the reward too",
+     _q_update(sample="gamma * (r if done else r + Q[s2].max())")),
+    ("q_update", "sign of the TD error", _q_update(step="Q[s, a] -= alpha * (sample - Q[s, a])")),
+    ("q_update", "alpha ignored (Q(s, a) replaced by the sample)",
+     _q_update(step="Q[s, a] = sample")),
+    ("q_update", "visible-test numbers hard-coded",
+     '''def q_update(Q, s, a, r, s2, done, alpha, gamma):
+    Q = np.array(Q, dtype=float)
+    if Q.shape == (2, 4):
+        Q[0, 0] = 8.325                          # the worked example's new value
+    return Q
+'''),
+    # -- q_learning -------------------------------------------------------------------------
+    ("q_learning", "SARSA's sample (the next action taken) instead of the max",
+     '''def q_learning(env, n_episodes, gamma, alpha, epsilon, rng):
+    n_states, n_actions = env.observation_space.n, env.action_space.n
+    Q = np.zeros((n_states, n_actions))
+''' + _BEHAVE + '''
+    for episode in range(n_episodes):
+        if episode == 0:
+            s, _ = env.reset(seed=int(rng.integers(2**31)))
+        else:
+            s, _ = env.reset()
+        a = behave(s)
+        while True:
+            s2, r, terminated, truncated, _ = env.step(a)
+            a2 = behave(s2)
+            sample = r if terminated else r + gamma * Q[s2, a2]
+            Q[s, a] += alpha * (sample - Q[s, a])
+            if terminated or truncated:
+                break
+            s, a = s2, a2
+    return Q
+'''),
+    ("q_learning", "gamma on the reward too",
+     _q_learning(sample="gamma * (r if terminated else r + Q[s2].max())")),
+    ("q_learning", "sign of the TD error",
+     _q_learning(step="Q[s, a] -= alpha * (sample - Q[s, a])")),
+    ("q_learning", "exploration with the global np.random", _q_learning(behave=_BEHAVE_GLOBAL)),
+    ("q_learning", "visible-test numbers hard-coded",
+     "def q_learning(env, n_episodes, gamma, alpha, epsilon, rng):\n" + _HARD_CODED_Q),
+    # -- sarsa ------------------------------------------------------------------------------
+    ("sarsa", "max over the next actions (that is Q-learning)",
+     _sarsa(sample="r if terminated else r + gamma * Q[s2].max()")),
+    ("sarsa", "no exploration (epsilon ignored)", _sarsa(behave=_BEHAVE_GREEDY)),
+    ("sarsa", "sign of the TD error", _sarsa(step="Q[s, a] -= alpha * (sample - Q[s, a])")),
+    ("sarsa", "exploration with the global np.random", _sarsa(behave=_BEHAVE_GLOBAL)),
+    ("sarsa", "visible-test numbers hard-coded",
+     "def sarsa(env, n_episodes, gamma, alpha, epsilon, rng):\n" + _HARD_CODED_Q),
+    # -- answer_on_policy -------------------------------------------------------------------
+    ("answer_on_policy", "Q-learning", 'answer_on_policy = "a"\n'),
+    ("answer_on_policy", "both", 'answer_on_policy = "c"\n'),
+    ("answer_on_policy", "neither", 'answer_on_policy = "d"\n'),
+]
+
+DELEGATE = {
+    "epsilon_greedy": '''import rl101.control
+def epsilon_greedy(Q_row, epsilon, rng):
+    return rl101.control.epsilon_greedy(Q_row, epsilon, rng)
+''',
+    "q_update": '''import rl101.control
+def q_update(Q, s, a, r, s2, done, alpha, gamma):
+    return rl101.control.q_update(Q, s, a, r, s2, done, alpha=alpha, gamma=gamma)
+''',
+    "q_learning": '''import rl101.control
+def q_learning(env, n_episodes, gamma, alpha, epsilon, rng):
+    return rl101.control.q_learning(env, n_episodes=n_episodes, gamma=gamma, alpha=alpha,
+                                    epsilon=epsilon, rng=rng).Q
+''',
+    "sarsa": '''import rl101.control
+def sarsa(env, n_episodes, gamma, alpha, epsilon, rng):
+    return rl101.control.sarsa(env, n_episodes=n_episodes, gamma=gamma, alpha=alpha,
+                               epsilon=epsilon, rng=rng).Q
+''',
+}
