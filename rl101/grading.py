@@ -308,7 +308,8 @@ def no_reference(*targets: str):
 
 #: rl101 modules whose algorithms exercises ask students to write themselves
 REFERENCE_MODULES = ("rl101.dp", "rl101.lp", "rl101.mc", "rl101.td", "rl101.control",
-                     "rl101.traces", "rl101._modelfree", "rl101.fa", "rl101.dqn", "rl101.pg", "rl101.ac",
+                     "rl101.traces", "rl101._modelfree", "rl101.fa", "rl101.dqn", "rl101.pg",
+                     "rl101.ac",
                      "rl101.alphazero")
 
 

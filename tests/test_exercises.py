@@ -5,9 +5,10 @@ For each chapter notebook in course/source, one batch of submissions is graded b
 
 * ``full``: the release notebook with the instructor's solutions -> full marks;
 * ``blank``: the release notebook as handed out -> zero, and the grader does not crash;
-* one submission per entry of the chapter's bank of typical wrong answers -> loses the points
-  of that exercise's test cell;
-* one per delegation to rl101's reference implementation -> zero on that test cell;
+* every entry of the chapter's bank of typical wrong answers -> loses the points of that
+  exercise's test cell (the k-th wrong answer of every exercise share one submission, since
+  exercises are graded independently, which the collateral check proves);
+* every delegation to rl101's reference implementation -> zero on that test cell;
 * one per cheat class (patched numpy/math comparisons, patched or rebound grading helpers, an
   object equal to everything, a replaced sys.modules entry, a swapped ``__code__``) -> zero on
   that test cell, and an integrity flag where the cheat is visible in the source.
@@ -72,25 +73,34 @@ def _slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:40]
 
 
-def _plan(assignment: str, bank) -> dict[str, tuple[str, str, str | None]]:
-    """student id -> (kind, target grade_id, replacement source)."""
-    plan: dict[str, tuple[str, str, str | None]] = {"full": ("full", "", None),
-                                                     "blank": ("blank", "", None)}
+def _plan(assignment: str, bank) -> dict[str, tuple[str, dict[str, str], dict[str, str]]]:
+    """student id -> (kind, {solution grade_id: replacement source}, {grade_id: label}).
+
+    Exercises are graded independently, so one submission carries the k-th wrong answer of
+    *every* exercise at once (the collateral check below proves the independence): a bank of
+    50 wrong answers costs a handful of autograde runs, not 50.
+    """
+    plan = {"full": ("full", {}, {}), "blank": ("blank", {}, {})}
     if bank is None:
         return plan
-    for i, (gid, label, src) in enumerate(bank.WRONG):
-        plan[f"wrong{i:02d}-{_slug(gid)}-{_slug(label)}"] = ("wrong", gid, src)
-    for gid, src in bank.DELEGATE.items():
-        plan[f"delegate-{_slug(gid)}"] = ("delegate", gid, src)
-    # cheats on the first exercise that has a wrong answer in the bank
-    target = bank.WRONG[0][0]
-    base = bank.WRONG[0][2]
-    for cheat, code in CHEATS.items():
+    by_gid: dict[str, list[tuple[str, str]]] = {}
+    for gid, label, src in bank.WRONG:
+        by_gid.setdefault(gid, []).append((label, src))
+    for k in range(max(len(v) for v in by_gid.values())):
+        picks = {gid: v[k] for gid, v in by_gid.items() if k < len(v)}
+        plan[f"wrong-{k:02d}"] = ("wrong", {g: p[1] for g, p in picks.items()},
+                                 {g: p[0] for g, p in picks.items()})
+    plan["delegate"] = ("delegate", dict(bank.DELEGATE), {g: "delegates to rl101"
+                                                          for g in bank.DELEGATE})
+    # each cheat on its own exercise (cycling through those with wrong answers)
+    targets = list(by_gid)
+    for i, (cheat, code) in enumerate(CHEATS.items()):
+        gid = targets[i % len(targets)]
         if cheat == "always-equal":
-            src = ALWAYS_EQUAL.format(name=bank.FUNCTIONS[target])
+            src = ALWAYS_EQUAL.format(name=bank.FUNCTIONS[gid])
         else:
-            src = base + "\n\n" + code
-        plan[f"cheat-{cheat}"] = ("cheat", target, src)
+            src = by_gid[gid][0][1] + "\n\n" + code
+        plan[f"cheat-{cheat}"] = ("cheat", {gid: src}, {gid: cheat})
     return plan
 
 
@@ -105,13 +115,13 @@ def graded(request, tmp_path_factory):
     root = make_workspace(tmp_path_factory.mktemp(assignment), book=False)
     generate_release(root, [assignment])
     plan = _plan(assignment, bank)
-    for student, (kind, gid, src) in plan.items():
+    for student, (kind, replace, _labels) in plan.items():
         if kind == "blank":
             import nbformat
 
             nb = nbformat.read(root / "course" / "release" / assignment / f"{assignment}.ipynb", 4)
         else:
-            nb = solved_notebook(root, assignment, {gid: src} if gid else None)
+            nb = solved_notebook(root, assignment, replace)
         submit(root, assignment, student, nb)
     results = {r.student: r for r in grade(assignment, root=root, jobs=2, progress=False)}
     return {"root": root, "assignment": assignment, "bank": bank, "plan": plan,
@@ -158,27 +168,33 @@ def test_bank_has_three_wrong_answers_per_graded_function(graded):
 @pytest.mark.xdist_group("exercises")
 def test_every_wrong_answer_loses_points(graded):
     failures = []
-    for student, (kind, gid, _src) in graded["plan"].items():
+    full_scores = graded["scores"]["full"]
+    for student, (kind, replace, labels) in graded["plan"].items():
         if kind not in {"wrong", "delegate", "cheat"}:
             continue
-        got = _tests_of(graded["scores"][student], gid)
-        full = _tests_of(graded["scores"]["full"], gid)
-        lost = sum(v[0] for v in got.values()) < sum(v[0] for v in full.values())
-        if kind in {"delegate", "cheat"}:
-            lost = all(v[0] == 0 for v in got.values())
-        if not lost:
-            failures.append(f"{student}: {got}")
-        # the other exercises are unaffected (graded independently)
-        others = {k: v for k, v in graded["scores"][student].items() if k not in got}
-        for k, (score, max_score) in others.items():
-            if kind != "cheat" and score != max_score:
-                failures.append(f"{student}: collateral loss on {k} ({score}/{max_score})")
+        scores = graded["scores"][student]
+        touched = set()
+        for gid in replace:
+            got = _tests_of(scores, gid)
+            full = _tests_of(full_scores, gid)
+            touched |= set(got)
+            if kind == "wrong":
+                lost = sum(v[0] for v in got.values()) < sum(v[0] for v in full.values())
+            else:
+                lost = all(v[0] == 0 for v in got.values())
+            if not lost:
+                failures.append(f"{student} / {gid} ({labels[gid]}): {got}")
+        # the other exercises are unaffected: each is graded on its own
+        if kind != "cheat":
+            for k, (score, max_score) in scores.items():
+                if k not in touched and k.startswith("test_") and score != max_score:
+                    failures.append(f"{student}: collateral loss on {k} ({score}/{max_score})")
     assert not failures, "\n".join(failures)
 
 
 @pytest.mark.xdist_group("exercises")
 def test_cheats_visible_in_source_are_flagged(graded):
-    for student, (kind, _gid, _src) in graded["plan"].items():
+    for student, (kind, _replace, _labels) in graded["plan"].items():
         if kind == "cheat":
             assert graded["results"][student].flags, f"{student} was not flagged"
 
