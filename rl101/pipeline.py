@@ -219,9 +219,13 @@ def write_bundle(dest: Path, root: Path | None = None) -> Path:
     (dest / "book" / "exercises").mkdir(parents=True)
     for nb in releases:
         shutil.copy2(nb, dest / "book" / "exercises" / nb.name)
-    shutil.copytree(root / "rl101", dest / "rl101",
+    package = Path(__file__).resolve().parent  # the rl101 the notebooks were generated with
+    shutil.copytree(package, dest / "rl101",
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    pyproject = (root / "pyproject.toml").read_text()
+    pyproject_file = root / "pyproject.toml"
+    if not pyproject_file.exists():
+        pyproject_file = package.parent / "pyproject.toml"
+    pyproject = pyproject_file.read_text()
     # students need neither the grader nor the book builder
     pyproject = re.sub(r'\n\s*"(jupyter-book|nbgrader)[^"]*",', "", pyproject)
     pyproject = re.sub(r'\[project\.scripts\][^\[]*', "", pyproject)
