@@ -83,6 +83,24 @@ def check_kind(value: str, allowed: tuple[str, ...], name: str) -> str:
 
 
 # -- environments ---------------------------------------------------------------------------
+def control_setup(who: str, env, *, n_episodes, gamma, alpha, epsilon, rng, max_steps,
+                  exploration, temperature, callback, explorations: tuple[str, ...]):
+    """The argument checks shared by every TD control learner (Q-learning, SARSA, their
+    lambda versions). Returns ``(rng, n_episodes, gamma, alpha_schedule, exploration,
+    exploration_schedule, step_cap, env_source)``."""
+    rng = check_rng(rng, who)
+    n_episodes = check_count(n_episodes, "n_episodes")
+    gamma = check_unit(gamma, "gamma")
+    alpha_s = alpha_schedule(alpha)
+    exploration = check_kind(exploration, explorations, "exploration")
+    x_s = (epsilon_schedule(epsilon) if exploration == "epsilon"
+           else temperature_schedule(temperature))
+    cap = check_max_steps(max_steps)
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be callable; got {callback!r}")
+    return rng, n_episodes, gamma, alpha_s, exploration, x_s, cap, EnvSource(env, who)
+
+
 def _discrete_n(space, what: str, who: str) -> int:
     if not isinstance(space, gym.spaces.Discrete):
         raise ValueError(

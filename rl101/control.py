@@ -390,17 +390,10 @@ def expected_sarsa(
 def _td_control(kind, who, env, *, n_episodes, gamma, alpha, epsilon, rng, Q0, max_steps,
                 exploration, temperature, progress, callback) -> Learned:
     # -- checks ------------------------------------------------------------------------------
-    rng = mf.check_rng(rng, who)
-    n_episodes = mf.check_count(n_episodes, "n_episodes")
-    gamma = mf.check_unit(gamma, "gamma")
-    alpha_s = mf.alpha_schedule(alpha)
-    exploration = mf.check_kind(exploration, _EXPLORATION, "exploration")
-    x_s = (mf.epsilon_schedule(epsilon) if exploration == "epsilon"
-           else mf.temperature_schedule(temperature))
-    cap = mf.check_max_steps(max_steps)
-    if callback is not None and not callable(callback):
-        raise ValueError(f"callback must be callable; got {callback!r}")
-    source = mf.EnvSource(env, who)
+    rng, n_episodes, gamma, alpha_s, exploration, x_s, cap, source = mf.control_setup(
+        who, env, n_episodes=n_episodes, gamma=gamma, alpha=alpha, epsilon=epsilon, rng=rng,
+        max_steps=max_steps, exploration=exploration, temperature=temperature,
+        callback=callback, explorations=_EXPLORATION)
     S, A = source.n_states, source.n_actions
     Q = mf.initial_q(Q0, S, A).tolist()  # lists of Python floats: fast scalar access
 

@@ -21,8 +21,8 @@ deck's ``for (x, a) in X x A`` loop.
 
 References: Sutton & Barto (2018), chapter 12 (12.2 TD(lambda), 12.7 SARSA(lambda), 12.10
 Watkins's Q(lambda)) and, for the tabular algorithms in the deck's form, the first edition
-(1998), sections 7.3-7.6 and 7.8 (replacing traces); Watkins (1989); Singh & Sutton (1996); the first deck (eligibility traces,
-the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning over 100 runs in the maze).
+(1998), sections 7.3-7.6 and 7.8 (replacing traces); Watkins (1989); Singh & Sutton (1996);
+the first deck (eligibility traces, the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning over 100 runs in the maze).
 """
 
 from __future__ import annotations
@@ -264,19 +264,12 @@ def q_lambda(
 def _lambda_control(watkins, who, env, *, n_episodes, gamma, lam, alpha, epsilon, rng,
                     traces, Q0, max_steps, exploration, temperature, progress,
                     callback) -> Learned:
-    rng = mf.check_rng(rng, who)
-    n_episodes = mf.check_count(n_episodes, "n_episodes")
-    gamma = mf.check_unit(gamma, "gamma")
+    rng, n_episodes, gamma, alpha_s, exploration, x_s, cap, source = mf.control_setup(
+        who, env, n_episodes=n_episodes, gamma=gamma, alpha=alpha, epsilon=epsilon, rng=rng,
+        max_steps=max_steps, exploration=exploration, temperature=temperature,
+        callback=callback, explorations=_EXPLORATION)
     lam = mf.check_unit(lam, "lam")
     traces = mf.check_kind(traces, TRACES, "traces")
-    alpha_s = mf.alpha_schedule(alpha)
-    exploration = mf.check_kind(exploration, _EXPLORATION, "exploration")
-    x_s = (mf.epsilon_schedule(epsilon) if exploration == "epsilon"
-           else mf.temperature_schedule(temperature))
-    cap = mf.check_max_steps(max_steps)
-    if callback is not None and not callable(callback):
-        raise ValueError(f"callback must be callable; got {callback!r}")
-    source = mf.EnvSource(env, who)
     S, A = source.n_states, source.n_actions
     Q = mf.initial_q(Q0, S, A)
     e = np.zeros((S, A))
