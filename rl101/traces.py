@@ -22,7 +22,8 @@ deck's ``for (x, a) in X x A`` loop.
 References: Sutton & Barto (2018), chapter 12 (12.2 TD(lambda), 12.7 SARSA(lambda), 12.10
 Watkins's Q(lambda)) and, for the tabular algorithms in the deck's form, the first edition
 (1998), sections 7.3-7.6 and 7.8 (replacing traces); Watkins (1989); Singh & Sutton (1996);
-the first deck (eligibility traces, the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning over 100 runs in the maze).
+the first deck (eligibility traces, the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning
+over 100 runs in the maze).
 """
 
 from __future__ import annotations
