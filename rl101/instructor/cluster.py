@@ -131,11 +131,17 @@ class _ClockEnd(_Clock):
 
 
 @contextlib.contextmanager
-def _slot(base: Path):
-    """A private course directory under ``base``, locked for this shard (reused later)."""
+def _slot(base: Path, tag: str = ""):
+    """A private course directory under ``base``, locked for this shard (reused later).
+
+    A free slot already prepared for ``tag`` (:func:`_source_tag`) is taken first, so that
+    shards of several assignments graded on one machine do not keep re-preparing each other's.
+    """
     base.mkdir(parents=True, exist_ok=True)
-    for i in range(1024):
-        d = base / f"slot-{i}"
+    existing = sorted((d for d in base.glob("slot-*") if d.name[5:].isdigit()),
+                      key=lambda d: int(d.name[5:]))
+    ready = [d for d in existing if _marker_text(d / "course") == tag]
+    for d in [*ready, *(base / f"slot-{i}" for i in range(1024))]:
         d.mkdir(exist_ok=True)
         fh = open(d / ".lock", "w")
         try:
@@ -201,15 +207,27 @@ def _scores(course: Path, assignment: str, student: str) -> dict | None:
         }
 
 
-def _prepare(course: Path, common: dict) -> tuple[object, bool]:
-    """Lay out the slot's course for ``common``; reuse its gradebook when nothing changed."""
+def _source_tag(common: dict) -> str:
+    """What a slot's course is prepared from: the assignment's source files and the config."""
     digest = hashlib.sha256()
     for rel, data in sorted(common["source"].items()):
         digest.update(rel.encode() + b"\0" + data)
     digest.update(common["config"])
-    tag = digest.hexdigest()
+    return digest.hexdigest()
+
+
+def _marker_text(course: Path) -> str | None:
+    try:
+        return (course / ".rl101-source").read_text()
+    except OSError:
+        return None
+
+
+def _prepare(course: Path, common: dict) -> tuple[object, bool]:
+    """Lay out the slot's course for ``common``; reuse its gradebook when nothing changed."""
+    tag = _source_tag(common)
     marker = course / ".rl101-source"
-    fresh = not (marker.exists() and marker.read_text() == tag)
+    fresh = _marker_text(course) != tag
     for sub in ("submitted", "autograded", "feedback"):
         shutil.rmtree(course / sub, ignore_errors=True)
     if fresh:
@@ -238,12 +256,14 @@ def _cpu() -> tuple[float, float]:
     return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
 
 
-def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: str = "") -> dict:
+def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: str = "",
+                on_result=None) -> dict:
     """Grade one shard of students in this process; return files and scores as plain data.
 
     ``common``: ``assignment``, ``config`` (bytes of nbgrader_config.py), ``source``
     ({path: bytes} of the assignment's source folder), ``feedback`` (bool), ``cell_timeout``.
-    ``submissions``: student -> {path: bytes} of ``submitted/<student>/<assignment>/``.
+    ``submissions``: student -> {path: bytes} of ``submitted/<student>/<assignment>/``, graded
+    in sorted order; ``on_result(student, record)`` is called as each one is done.
     """
     from nbgrader.converters import Autograde, GenerateFeedback
 
@@ -259,7 +279,7 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
     base = Path(tempfile.gettempdir()) / f"rl101-grader-{os.getuid()}"
     t_shard = time.perf_counter()
     out = {"worker": where, "pid": os.getpid(), "students": {}}
-    with _PROCESS_LOCK, _slot(base) as slot:
+    with _PROCESS_LOCK, _slot(base, _source_tag(common)) as slot:
         course = slot / "course"
         t0 = time.perf_counter()
         cfg, fresh = _prepare(course, common)
@@ -295,8 +315,36 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
             }
             for sub in ("submitted", "autograded", "feedback"):
                 shutil.rmtree(course / sub / student, ignore_errors=True)
+            if on_result is not None:
+                on_result(student, out["students"][student])
     out["seconds"] = time.perf_counter() - t_shard
     return out
+
+
+def _main_shard(job_file: Path, out_dir: Path) -> int:
+    """``python -m rl101.instructor.cluster shard JOB OUT``: the single-machine path.
+
+    ``JOB`` is a pickle of ``{"common", "submissions", "name"}`` (see :func:`grade_shard`);
+    each student's record is written to ``OUT/<i>.pkl`` (i = the student's index in sorted
+    order) as soon as it is graded, by rename, so that the parent sees every finished student
+    even if this process is stopped in the middle of the next one.
+    """
+    import pickle
+
+    job = pickle.loads(job_file.read_bytes())
+    order = sorted(job["submissions"])
+
+    def save(student: str, rec: dict) -> None:
+        tmp = out_dir / f".{order.index(student)}.tmp"
+        tmp.write_bytes(pickle.dumps({"student": student, "record": rec}))
+        tmp.rename(out_dir / f"{order.index(student)}.pkl")
+
+    out = grade_shard(job["common"], job["submissions"], job.get("name", ""), on_result=save)
+    info = {k: v for k, v in out.items() if k != "students"}
+    tmp = out_dir / ".shard.tmp"
+    tmp.write_bytes(pickle.dumps(info))
+    tmp.rename(out_dir / "shard.pkl")
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -397,3 +445,11 @@ def shard_events(client, token: str) -> dict[str, list[str]]:
             if isinstance(msg, dict) and str(msg.get("shard", "")).startswith(token):
                 starts.setdefault(msg["shard"], []).append(msg["worker"])
     return starts
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 4 or sys.argv[1] != "shard":
+        sys.exit("usage: python -m rl101.instructor.cluster shard JOB_FILE OUT_DIR")
+    sys.exit(_main_shard(Path(sys.argv[2]), Path(sys.argv[3])))

@@ -27,14 +27,13 @@ from __future__ import annotations
 import csv
 import json
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import nbformat
 from tqdm.auto import tqdm
 
-from rl101.instructor.pipeline import nbgrader, repo_root
+from rl101.instructor.pipeline import generate_release, nbgrader, repo_root
 
 
 @dataclass
@@ -197,8 +196,9 @@ def grade(assignment: str, *, root: Path | None = None, jobs: int = 1, timeout: 
         # connect before writing anything: an unreachable scheduler is an error, not a mess
         client, cluster = connect(scheduler, workers, connect_timeout=connect_timeout)
     try:
-        # the gradebook must know the assignment and its cells (idempotent)
-        nbgrader(root, "generate_assignment", assignment, "--force", "--log-level=WARN")
+        # the gradebook must know the assignment and its cells: generate_assignment unless the
+        # release is current and the gradebook holds it (idempotent; see generate_release)
+        generate_release(root, [assignment])
         sub_root = course / "submitted"
         found = sorted(p.parent.name for p in sub_root.glob(f"*/{assignment}") if p.is_dir())
         students = students or found
@@ -206,8 +206,8 @@ def grade(assignment: str, *, root: Path | None = None, jobs: int = 1, timeout: 
             run = _grade_dask(client, root, assignment, students, feedback=feedback,
                               progress=progress, shard_size=shard_size)
         else:
-            run = GradeRun(_grade_local(root, assignment, students, jobs=jobs, timeout=timeout,
-                                        feedback=feedback, progress=progress))
+            run = _grade_local(root, assignment, students, jobs=jobs, timeout=timeout,
+                               feedback=feedback, progress=progress, shard_size=shard_size)
     finally:
         if client is not None:
             client.close()
@@ -217,33 +217,198 @@ def grade(assignment: str, *, root: Path | None = None, jobs: int = 1, timeout: 
     return run
 
 
+def _common(root: Path, assignment: str, feedback: bool) -> dict:
+    """What every shard of ``assignment`` needs besides its submissions (see
+    :func:`rl101.instructor.cluster.grade_shard`)."""
+    import os
+
+    from rl101.instructor import cluster as cl
+
+    course = root / "course"
+    timeout = os.environ.get("RL101_CELL_TIMEOUT")
+    return {"assignment": assignment, "config": (course / "nbgrader_config.py").read_bytes(),
+            "source": cl.read_tree(course / "source" / assignment), "feedback": feedback,
+            "cell_timeout": int(timeout) if timeout else None}
+
+
+def _precheck_all(root: Path, assignment: str, students: list[str],
+                  results: list[Result]) -> list[str]:
+    """The students whose notebook can be graded; the others are zeroed into ``results``."""
+    good = []
+    for s in students:
+        why = precheck(root, assignment, s)
+        if why:
+            res = Result(s, problems=[why])
+            _zero(root, assignment, s, res)
+            results.append(res)
+        else:
+            good.append(s)
+    return good
+
+
+def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
+    """Grade ``shard`` in ONE fresh Python process (``python -m rl101.instructor.cluster
+    shard``: nbgrader in-process, started once for the shard), yielding ``(student, record or
+    None, problem or None)`` as each student is done.
+
+    The wall-clock limit ``timeout`` applies to each submission, as when each had its own
+    process: if no student finishes within it, the process is stopped, the student it was
+    grading is reported (autograde stopped), and the rest of the shard goes on in a new process.
+    If the process dies otherwise, the student it was grading is graded again on its own
+    (:func:`grade_one`, its own nbgrader process) and the rest go on in a new process.
+    """
+    import os
+    import pickle
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    from rl101.instructor import cluster as cl
+    from rl101.instructor.pipeline import tools_path
+
+    assignment = common["assignment"]
+    course = root / "course"
+    todo = sorted(shard)
+    while todo:
+        work = Path(tempfile.mkdtemp(prefix="rl101-shard-"))
+        try:
+            subs = {s: cl.read_tree(course / "submitted" / s / assignment) for s in todo}
+            (work / "job.pkl").write_bytes(pickle.dumps(
+                {"common": common, "submissions": subs, "name": f"local-{todo[0]}"}))
+            (work / "out").mkdir()
+            env = {**os.environ, "PATH": tools_path()}
+            log = (work / "log").open("wb")
+            proc = subprocess.Popen([sys.executable, "-m", "rl101.instructor.cluster", "shard",
+                                     str(work / "job.pkl"), str(work / "out")],
+                                    stdout=log, stderr=subprocess.STDOUT, env=env,
+                                    start_new_session=True)
+            done = 0
+            # the first student also waits for the slot's set-up (generate_assignment)
+            deadline = time.monotonic() + timeout + 120
+            stopped = False
+            while True:
+                finished = proc.poll() is not None
+                while (work / "out" / f"{done}.pkl").exists():
+                    got = pickle.loads((work / "out" / f"{done}.pkl").read_bytes())
+                    yield got["student"], got["record"], None
+                    done += 1
+                    deadline = time.monotonic() + timeout
+                if finished or done == len(todo):
+                    break
+                if time.monotonic() > deadline:
+                    stopped = True
+                    _stop(proc)
+                    break
+                time.sleep(0.2)
+            proc.wait()
+            log.close()
+            if done == len(todo):
+                return
+            current, todo = todo[done], todo[done + 1:]
+            if stopped:
+                yield current, None, f"autograde stopped after {timeout:.0f} s (TimeoutExpired)"
+            else:
+                tail = (work / "log").read_text(errors="replace")[-300:]
+                print(f"rl101 grade: the grading process died while grading {current} "
+                      f"(exit {proc.returncode}); grading it again on its own\n{tail}")
+                yield current, grade_one(root, assignment, current, timeout=timeout), None
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _stop(proc) -> None:
+    import os
+    import signal
+    import subprocess
+
+    for sig, wait in ((signal.SIGTERM, 10), (signal.SIGKILL, 30)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def _grade_local(root: Path, assignment: str, students: list[str], *, jobs: int,
-                 timeout: float, feedback: bool, progress: bool) -> list[Result]:
+                 timeout: float, feedback: bool, progress: bool,
+                 shard_size: int | None = None) -> GradeRun:
+    """Grade on this machine: ``jobs`` grading processes at once, each grading a shard of
+    students with nbgrader in-process (as a Dask worker does, :mod:`rl101.instructor.cluster`),
+    so nbgrader starts once per shard, not once per submission. This process alone writes the
+    gradebook, one transaction per submission, as results arrive."""
+    import queue
+    import threading
+
+    db_url = _db_url(root)
     results: list[Result] = []
-    bar = tqdm(total=len(students), desc=f"grading {assignment}", unit="submission",
-               disable=not progress)
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = {pool.submit(grade_one, root, assignment, s, timeout=timeout): s
-                   for s in students}
-        for fut in as_completed(futures):
+    good = _precheck_all(root, assignment, students, results)
+    common = _common(root, assignment, feedback)
+    jobs = max(1, jobs)
+    size = shard_size or max(1, -(-len(good) // jobs))
+    shards = [good[i::jobs] for i in range(jobs)] if shard_size is None else \
+        [good[i:i + size] for i in range(0, len(good), size)]
+    shards = [sh for sh in shards if sh]
+    timings = {}
+    bar = tqdm(total=len(students), initial=len(results), desc=f"grading {assignment}",
+               unit="submission", disable=not progress)
+    inbox: queue.Queue = queue.Queue()
+    todo = list(shards)
+    lock = threading.Lock()
+
+    def worker() -> None:
+        while True:
+            with lock:
+                if not todo:
+                    break
+                shard = todo.pop(0)
+            sent = set()
             try:
-                results.append(fut.result())
+                for item in _local_shard(root, common, shard, timeout=timeout):
+                    inbox.put(item)
+                    sent.add(item[0])
             except Exception as exc:  # noqa: BLE001 - never stop the batch
-                results.append(Result(futures[fut], problems=[f"grader error: {exc}"]))
-            bar.update(1)
+                for s in shard:
+                    if s not in sent:
+                        inbox.put((s, None, f"grader error: {exc}"[:300]))
+        inbox.put(None)
+
+    threads = [threading.Thread(target=worker, daemon=True) for _ in range(min(jobs, len(shards)))]
+    for t in threads:
+        t.start()
+    running = len(threads)
+    seen: set[str] = set()
+    while running:
+        item = inbox.get()
+        if item is None:
+            running -= 1
+            continue
+        student, rec, problem = item
+        if student in seen:
+            continue
+        seen.add(student)
+        if isinstance(rec, Result):
+            results.append(rec)
+        elif rec is None:
+            res = Result(student, problems=[problem])
+            _read_back(root, assignment, res)
+            results.append(res)
+        else:
+            t0 = time.perf_counter()
+            results.append(_apply(root, assignment, student, rec, db_url, feedback=feedback))
+            timings[student] = dict(rec["timing"], client_write=time.perf_counter() - t0)
+        bar.update(1)
     bar.close()
     results.sort(key=lambda r: r.student)
-    if feedback and any(not r.problems for r in results):
-        proc = nbgrader(root, "generate_feedback", assignment, "--force", "--log-level=ERROR",
-                        check=False)
-        if proc.returncode != 0:
-            print("rl101 grade: generate_feedback reported problems:\n" + proc.stderr[-2000:])
-    return results
+    return GradeRun(results, timings=timings)
 
 
 def _grade_dask(client, root: Path, assignment: str, students: list[str], *, feedback: bool,
                 progress: bool, shard_size: int | None) -> GradeRun:
-    import os
     import uuid
     from concurrent.futures import CancelledError
 
@@ -254,19 +419,8 @@ def _grade_dask(client, root: Path, assignment: str, students: list[str], *, fee
     course = root / "course"
     db_url = _db_url(root)
     results: list[Result] = []
-    good = []
-    for s in students:
-        why = precheck(root, assignment, s)
-        if why:
-            res = Result(s, problems=[why])
-            _zero(root, assignment, s, res)
-            results.append(res)
-        else:
-            good.append(s)
-    timeout = os.environ.get("RL101_CELL_TIMEOUT")
-    common = {"assignment": assignment, "config": (course / "nbgrader_config.py").read_bytes(),
-              "source": cl.read_tree(course / "source" / assignment), "feedback": feedback,
-              "cell_timeout": int(timeout) if timeout else None}
+    good = _precheck_all(root, assignment, students, results)
+    common = _common(root, assignment, feedback)
     n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
     token = f"rl101-{assignment}-{uuid.uuid4().hex[:8]}"
     futures = {}

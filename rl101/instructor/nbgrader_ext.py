@@ -162,6 +162,10 @@ class ResilientExecute(Execute):
     max_kernel_deaths = Integer(
         5, help="How many dead or unresponsive kernels to survive per notebook before giving up"
     ).tag(config=True)
+    # nbclient waits this long for a cell's last output after its reply; the default (4 s)
+    # is too short on a loaded machine right after a timed-out cell is interrupted, and
+    # nbgrader then fails the whole notebook instead of that cell
+    iopub_timeout = Integer(30).tag(config=True)
 
     def preprocess(self, nb, resources=None, km=None):
         original = copy.deepcopy(nb)

@@ -273,8 +273,69 @@ def check_site_secrets(root: Path, site: Path | None = None) -> list[str]:
     return leaks
 
 
+#: what ``rl101 book`` skipped the build for, next to the site it describes
+BOOK_STAMP = ".rl101-book-key"
+#: folders of the checkout that are never read by the website build
+_NOT_BOOK = {"_build", ".git", ".venv", "course", "tests", "test-artifacts", ".pytest_cache",
+             ".ruff_cache", ".hypothesis", ".ci", "__pycache__", ".ipynb_checkpoints",
+             "rl101.egg-info", "rl101"}
+
+
+def book_key(root: Path) -> str:
+    """Hash of everything the website is built from, to tell "nothing changed" for sure.
+
+    The bytes of every file of the book root that Sphinx may read (``_config.yml``,
+    ``_toc.yml``, the pages and their images, ``book/exercises/`` = the placed release
+    notebooks), of the ``rl101`` package the pages execute (its Python files), of the
+    notebooks in ``course/source`` (the secret check greps the site for their lines), and the
+    versions of jupyter-book, Sphinx and the other packages that build it.
+    """
+    import importlib.metadata
+
+    h = hashlib.sha256()
+
+    def add(path: Path, base: Path) -> None:
+        h.update(str(path.relative_to(base)).encode() + b"\0" + path.read_bytes() + b"\0")
+
+    for dirpath, dirnames, filenames in os.walk(root):
+        here = Path(dirpath)
+        dirnames[:] = sorted(d for d in dirnames
+                             if not (d in _NOT_BOOK or (here == root and d.startswith("."))))
+        for name in sorted(filenames):
+            if here != root or not name.startswith("."):
+                add(here / name, root)
+    h.update(b"-- package --")
+    for path in sorted(package_dir().rglob("*.py")):
+        if "__pycache__" not in path.parts:
+            add(path, package_dir())
+    h.update(b"-- sources --")
+    for path in sorted((root / "course" / "source").rglob("*.ipynb")):
+        if ".ipynb_checkpoints" not in path.parts:
+            add(path, root)
+    for dist in ("jupyter-book", "sphinx", "myst-nb", "sphinx-book-theme", "nbformat"):
+        try:
+            h.update(f"{dist} {importlib.metadata.version(dist)}".encode())
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return h.hexdigest()
+
+
+def book_is_current(root: Path, key: str | None = None) -> bool:
+    """Whether ``_build/html`` was built (and checked for secrets) from exactly what is there
+    now (:func:`book_key`)."""
+    stamp = root / "_build" / BOOK_STAMP
+    if not ((root / "_build" / "html" / "index.html").is_file() and stamp.is_file()):
+        return False
+    return stamp.read_text() == (key or book_key(root))
+
+
 def build_book(root: Path | None = None, *, clean: bool = False, quiet: bool = False) -> Path:
-    """Generate student notebooks, place them, build the website with warnings as errors."""
+    """Generate student notebooks, place them, build the website with warnings as errors.
+
+    With nothing changed since the last successful build (:func:`book_is_current`: the same
+    pages, configuration, release notebooks, ``rl101`` sources and tool versions), the
+    jupyter-book build and the secret check are skipped: the site is what they would produce.
+    """
     root = root or repo_root()
     t0 = time.perf_counter()
     check_toc(root)
@@ -284,6 +345,14 @@ def build_book(root: Path | None = None, *, clean: bool = False, quiet: bool = F
     place_exercises(root, releases)
     if clean and (root / "_build").exists():
         shutil.rmtree(root / "_build")
+    key = book_key(root)
+    if not clean and book_is_current(root, key):
+        if not quiet:
+            print(f"rl101 book: {root / '_build' / 'html'} is up to date (nothing changed since "
+                  f"its last build; releases {t_release:.1f} s, {regenerated} of "
+                  f"{len(releases)} regenerated; checked in {time.perf_counter() - t0:.1f} s)")
+        return root / "_build" / "html"
+    (root / "_build" / BOOK_STAMP).unlink(missing_ok=True)
     cmd = [sys.executable, "-m", "jupyter_book", "build", str(root), "-W", "--keep-going"]
     jb = shutil.which("jupyter-book", path=str(Path(sys.executable).parent))
     if jb:
@@ -298,6 +367,7 @@ def build_book(root: Path | None = None, *, clean: bool = False, quiet: bool = F
     leaks = check_site_secrets(root)
     if leaks:
         raise RuntimeError("the built site leaks instructor material:\n  " + "\n  ".join(leaks))
+    (root / "_build" / BOOK_STAMP).write_text(key)
     if not quiet:
         t = time.perf_counter() - t0
         print(f"rl101 book: built {root / '_build' / 'html'} in {t:.0f} s (releases "
