@@ -6,8 +6,12 @@ Builds a throw-away copy of the course, hands in N synthetic submissions split o
 and 5 (solutions, typical wrong answers from ``tests/banks``, blank release notebooks, broken
 files), and grades them all, feedback included, with
 
-* ``sequential``: ``rl101 grade`` as on one machine (one nbgrader process per submission);
-* ``jobs 2``: the same, two submissions at a time;
+* ``per-process``: the old single-machine path, for comparison: one ``nbgrader autograde``
+  process per submission (:func:`rl101.instructor.grader.grade_one`), then one
+  ``nbgrader generate_feedback``;
+* ``sequential``: ``rl101 grade`` as on one machine (one grading process, nbgrader in-process,
+  started once for the batch);
+* ``jobs 2``: the same, two grading processes (a shard of students each);
 * ``dask 1 worker``: a local Dask cluster of one worker process (shards graded in-process:
   the per-notebook overhead without parallelism);
 * ``dask 2 workers``: a real ``dask scheduler`` and two ``dask worker`` processes over TCP on
@@ -166,6 +170,20 @@ def nbgrader_start_seconds(root: Path, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
+def _grade_per_process(root: Path, assignment: str) -> None:
+    """The old single-machine path: ``nbgrader autograde`` in its own process per submission,
+    then ``generate_feedback`` and the CSV (what ``rl101 grade`` did before shards)."""
+    from rl101.instructor.grader import grade_one, write_csv
+    from rl101.instructor.pipeline import generate_release, nbgrader
+
+    generate_release(root, [assignment])
+    students = sorted(p.parent.name for p in (root / "course" / "submitted").glob(
+        f"*/{assignment}") if p.is_dir())
+    results = [grade_one(root, assignment, s, timeout=900) for s in students]
+    nbgrader(root, "generate_feedback", assignment, "--force", "--log-level=ERROR", check=False)
+    write_csv(root / "course" / f"grades-{assignment}.csv", assignment, results)
+
+
 def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -> str:
     from rl101.instructor.grader import grade
     from rl101.instructor.pipeline import generate_release, repo_root
@@ -180,14 +198,17 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
     os.environ.setdefault("RL101_CELL_TIMEOUT", "60")
     for mode in modes:
         cluster = LocalDask(2) if mode == "dask2" else None
-        cores = {"seq": 1, "jobs2": 2, "dask1": 1, "dask2": 2}[mode]
+        cores = {"proc": 1, "seq": 1, "jobs2": 2, "dask1": 1, "dask2": 2}[mode]
         t0 = time.perf_counter()
         try:
             for a in chapters:
+                if mode == "proc":
+                    _grade_per_process(root, a)
+                    continue
                 kw = {"seq": {}, "jobs2": {"jobs": 2}, "dask1": {"workers": 1},
                       "dask2": {"scheduler": cluster.address if cluster else None}}[mode]
                 res = grade(a, root=root, progress=False, **kw)
-                if mode.startswith("dask"):
+                if res.timings:
                     timings.update({(a, s): t for s, t in res.timings.items()})
                     setups += [sh["setup_seconds"] for sh in res.shards if sh["fresh"]]
                     client_writes += [t["client_write"] for t in res.timings.values()]
@@ -203,9 +224,10 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
     cells = [t["cells"] for t in timings.values()]
     own = statistics.mean(cells) if cells else float("nan")
     executed = sum(1 for a in chapters for s in students[a] if not s.startswith("broken"))
-    names = {"seq": "sequential (1 process per submission)", "jobs2": "--jobs 2",
+    names = {"proc": "one nbgrader process per submission (old path)",
+             "seq": "rl101 grade (sequential, one grading process)", "jobs2": "--jobs 2",
              "dask1": "Dask, 1 worker (local cluster)", "dask2": "Dask, 2 workers (TCP)"}
-    base = next((w for m, _c, w, _s in rows if m == "seq"), rows[0][2])
+    base = next((w for m, _c, w, _s in rows if m in ("proc", "seq")), rows[0][2])
     out = [f"Grading benchmark: {n_graded} submissions of {', '.join(chapters)} "
            f"({executed} executed, {n_graded - executed} broken files); "
            f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end",
@@ -223,7 +245,8 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
                 ("total", "autograde", "execute", "cells", "kernel", "feedback",
                                                        "cpu_grader", "cpu_kernel")}
         write = statistics.mean(client_writes)
-        out += ["", f"Shard path, per executed notebook (mean of {len(t)}, both Dask modes): "
+        out += ["", f"Shard path, per executed notebook (mean of {len(t)}, every mode but "
+                "the old one): "
                 f"own cell execution {mean['cells']:.2f} s; overhead "
                 f"{mean['total'] - mean['cells']:.2f} s = kernel start + stop in the sandbox "
                 f"{mean['kernel']:.2f} s + nbgrader autograde besides execution "
@@ -266,8 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rl101.bench.grading",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=60, help="submissions in all (default 60)")
-    parser.add_argument("--modes", default="seq,jobs2,dask1,dask2",
-                        help="comma-separated: seq, jobs2, dask1, dask2")
+    parser.add_argument("--modes", default="proc,seq,jobs2,dask1,dask2",
+                        help="comma-separated: proc, seq, jobs2, dask1, dask2")
     parser.add_argument("--chapters", default=",".join(CHAPTERS),
                         help="comma-separated assignments (default: chapters 2 and 5)")
     parser.add_argument("--keep", type=Path, help="copy the graded course here")
