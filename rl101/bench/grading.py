@@ -170,6 +170,18 @@ def nbgrader_start_seconds(root: Path, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
+def _grader_cpu() -> float:
+    """CPU seconds of this process and its finished children on the grader's side (nbgrader,
+    the shard processes, the kernel launchers; the kernels inside bubblewrap's PID namespace
+    are not reaped through this chain, so their own CPU is not counted; a Dask worker's CPU
+    is not counted either)."""
+    import resource
+
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _grade_per_process(root: Path, assignment: str) -> None:
     """The old single-machine path: ``nbgrader autograde`` in its own process per submission,
     then ``generate_feedback`` and the CSV (what ``rl101 grade`` did before shards)."""
@@ -199,7 +211,7 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
     for mode in modes:
         cluster = LocalDask(2) if mode == "dask2" else None
         cores = {"proc": 1, "seq": 1, "jobs2": 2, "dask1": 1, "dask2": 2}[mode]
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), _grader_cpu()
         try:
             for a in chapters:
                 if mode == "proc":
@@ -215,11 +227,11 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
         finally:
             if cluster:
                 cluster.close()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, _grader_cpu() - cpu0
         grades = _grades(root, chapters)
         same = "reference" if reference is None else ("same" if grades == reference else "DIFFER")
         reference = reference or grades
-        rows.append((mode, cores, wall, same))
+        rows.append((mode, cores, wall, same, cpu))
     # the notebooks' own execution (cells) from the shard path, per graded (non-broken) notebook
     cells = [t["cells"] for t in timings.values()]
     own = statistics.mean(cells) if cells else float("nan")
@@ -227,18 +239,19 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
     names = {"proc": "one nbgrader process per submission (old path)",
              "seq": "rl101 grade (sequential, one grading process)", "jobs2": "--jobs 2",
              "dask1": "Dask, 1 worker (local cluster)", "dask2": "Dask, 2 workers (TCP)"}
-    base = next((w for m, _c, w, _s in rows if m in ("proc", "seq")), rows[0][2])
+    base = next((w for m, _c, w, _s, _cpu in rows if m in ("proc", "seq")), rows[0][2])
     out = [f"Grading benchmark: {n_graded} submissions of {', '.join(chapters)} "
            f"({executed} executed, {n_graded - executed} broken files); "
            f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end",
            "", "| mode | cores | wall (s) | notebooks/min | s per notebook per core | "
-           "overhead per notebook (s/core) | speed-up | grades |",
-           "|---|---|---|---|---|---|---|---|"]
-    for mode, cores, wall, same in rows:
+           "overhead per notebook (s/core) | grader CPU per notebook (s) | speed-up | grades |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for mode, cores, wall, same, cpu in rows:
         per_core = wall * cores / n_graded
         overhead = (wall * cores - own * executed) / n_graded
         out.append(f"| {names[mode]} | {cores} | {wall:.0f} | {60 * n_graded / wall:.1f} | "
-                   f"{per_core:.1f} | {overhead:.1f} | {base / wall:.2f}x | {same} |")
+                   f"{per_core:.1f} | {overhead:.1f} | {cpu / n_graded:.2f} | {base / wall:.2f}x | "
+                   f"{same} |")
     if timings:
         t = list(timings.values())
         mean = {k: statistics.mean(x[k] for x in t) for k in

@@ -330,7 +330,12 @@ def _main_shard(job_file: Path, out_dir: Path) -> int:
     even if this process is stopped in the middle of the next one.
     """
     import pickle
+    import signal
 
+    def stop(signum, frame):  # SIGTERM from the parent: shut the kernel down on the way out
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, stop)
     job = pickle.loads(job_file.read_bytes())
     order = sorted(job["submissions"])
 

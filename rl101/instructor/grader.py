@@ -283,6 +283,7 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
                                      str(work / "job.pkl"), str(work / "out")],
                                     stdout=log, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)
+            _LIVE.add(proc)
             done = 0
             # the first student also waits for the slot's set-up (generate_assignment)
             deadline = time.monotonic() + timeout + 120
@@ -302,6 +303,7 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
                     break
                 time.sleep(0.2)
             proc.wait()
+            _LIVE.discard(proc)
             log.close()
             if done == len(todo):
                 return
@@ -315,6 +317,10 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
                 yield current, grade_one(root, assignment, current, timeout=timeout), None
         finally:
             shutil.rmtree(work, ignore_errors=True)
+
+
+#: the shard processes running now (stopped when ``grade`` is interrupted)
+_LIVE: set = set()
 
 
 def _stop(proc) -> None:
@@ -382,6 +388,23 @@ def _grade_local(root: Path, assignment: str, students: list[str], *, jobs: int,
         t.start()
     running = len(threads)
     seen: set[str] = set()
+    try:
+        _collect(root, assignment, inbox, running, seen, results, timings, db_url, feedback, bar)
+    except BaseException:
+        # Ctrl-C: stop the grading processes (their kernels go with them); every submission
+        # written so far was written in one transaction, the others are as they were
+        with lock:
+            todo.clear()
+        for proc in list(_LIVE):
+            _stop(proc)
+        raise
+    bar.close()
+    results.sort(key=lambda r: r.student)
+    return GradeRun(results, timings=timings)
+
+
+def _collect(root, assignment, inbox, running, seen, results, timings, db_url, feedback, bar):
+    """Write the results of the grading processes as they arrive (this thread only)."""
     while running:
         item = inbox.get()
         if item is None:
@@ -402,9 +425,6 @@ def _grade_local(root: Path, assignment: str, students: list[str], *, jobs: int,
             results.append(_apply(root, assignment, student, rec, db_url, feedback=feedback))
             timings[student] = dict(rec["timing"], client_write=time.perf_counter() - t0)
         bar.update(1)
-    bar.close()
-    results.sort(key=lambda r: r.student)
-    return GradeRun(results, timings=timings)
 
 
 def _grade_dask(client, root: Path, assignment: str, students: list[str], *, feedback: bool,
