@@ -31,3 +31,62 @@ def test_a_returned_path_cannot_escape_its_folder(tmp_path):
     with pytest.raises(ValueError, match="outside"):
         write_tree(tmp_path / "sub", {"../evil.py": b"x"})
     assert not (tmp_path / "evil.py").exists()
+
+
+# --- the single-machine path: one grading process per shard (rl101.instructor.grader) -------
+
+FAKE_SHARD = r'''
+import pickle, sys, time
+from pathlib import Path
+job, out, mode = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+students = sorted(pickle.loads(job.read_bytes())["submissions"])
+for i, s in enumerate(students):
+    if s.startswith("stuck"):
+        if mode == "hang":
+            time.sleep(600)
+        sys.exit(3)  # the grading process dies
+    (out / f".{i}.tmp").write_bytes(pickle.dumps({"student": s, "record": {"ok": s}}))
+    (out / f".{i}.tmp").rename(out / f"{i}.pkl")
+'''
+
+
+@pytest.mark.parametrize("mode", ["hang", "die"])
+def test_a_stuck_or_dying_grading_process_costs_only_its_submission(tmp_path, monkeypatch, mode):
+    """A submission that keeps its grading process past the wall-clock limit is reported alone
+    (hang); one whose grading process dies is graded again on its own (die); in both cases
+    the rest of the shard goes on in a new process and every student comes back once."""
+    import sys
+
+    from rl101.instructor import grader
+
+    script = tmp_path / "fake_shard.py"
+    script.write_text(FAKE_SHARD)
+    monkeypatch.setattr(grader, "SHARD_COMMAND", [sys.executable, str(script)])
+    monkeypatch.setattr(grader, "SETUP_GRACE", 0)
+    # the real command line ends with JOB OUT; the fake one also takes the mode
+    import subprocess
+
+    real_popen = subprocess.Popen
+
+    def popen(cmd, *a, **k):
+        return real_popen([*cmd, mode], *a, **k)
+
+    monkeypatch.setattr("subprocess.Popen", popen)
+    regraded = []
+    monkeypatch.setattr(grader, "grade_one", lambda root, a, s, timeout: regraded.append(s)
+                        or grader.Result(s, score=1.0))
+    students = ["a", "b", "stuck", "x", "y"]
+    for s in students:
+        (tmp_path / "course" / "submitted" / s / "A").mkdir(parents=True)
+        (tmp_path / "course" / "submitted" / s / "A" / "A.ipynb").write_text("{}")
+    common = {"assignment": "A"}
+    got = list(grader._local_shard(tmp_path, common, students, timeout=3))
+    assert [g[0] for g in got] == students
+    assert [g[1] for g in got if g[0] != "stuck"] == [{"ok": s} for s in students if s != "stuck"]
+    stuck = next(g for g in got if g[0] == "stuck")
+    if mode == "hang":
+        assert stuck[1] is None and "stopped after 3 s" in stuck[2]
+        assert regraded == []
+    else:
+        assert isinstance(stuck[1], grader.Result) and regraded == ["stuck"]
+    assert not grader._LIVE

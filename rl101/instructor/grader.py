@@ -4,18 +4,24 @@ For each ``course/submitted/<student>/<assignment>/``:
 
 1. the notebook is checked before nbgrader sees it (valid JSON, valid nbformat); a broken file
    is reported and scored 0 without touching the others;
-2. ``nbgrader autograde ASSIGNMENT --student S --force`` runs in its own process, with a
-   wall-clock limit per submission, so an infinite loop, a memory bomb or a dying kernel in one
-   submission can neither stop nor corrupt the grading of the others (nbgrader's own cell time
-   limit, the sandbox's memory limit and :class:`rl101.instructor.nbgrader_ext.ResilientExecute` act
-   inside);
-3. the result is read back from the gradebook and the autograded notebook: score, cells that
-   timed out, cells with errors, dead kernels, restored cells and integrity flags.
+2. the good submissions are split into ``--jobs N`` shards, each graded by ONE fresh Python
+   process (``python -m rl101.instructor.cluster shard``) that runs nbgrader's ``Autograde``
+   and ``GenerateFeedback`` in-process for each of its students in turn, in a private course
+   copy with its own gradebook (:func:`rl101.instructor.cluster.grade_shard`, as on a Dask
+   worker): nbgrader starts once per shard instead of once per submission. Student code runs
+   in the sandboxed kernel; an infinite loop, a memory bomb or a dying kernel costs only its
+   cell (nbgrader's cell time limit, the sandbox's memory limit and
+   :class:`rl101.instructor.nbgrader_ext.ResilientExecute`); a submission that keeps the
+   grading process busy beyond the wall-clock limit (``timeout``) is stopped alone and the
+   rest of its shard goes on in a new process; a grading process that dies has that one
+   submission graded again on its own (one ``nbgrader autograde`` process, :func:`grade_one`);
+3. as each student is done, this process swaps the autograded notebook and feedback into
+   ``course/autograded`` and ``course/feedback`` and writes the scores into the gradebook
+   (one transaction; this process is the only writer), then reads the result back: score,
+   cells that timed out, cells with errors, dead kernels, restored cells and integrity flags.
 
-Then ``nbgrader generate_feedback`` writes the feedback (hidden tests stripped) and the grades go
-to ``course/grades-ASSIGNMENT.csv``. Re-running is idempotent: every step overwrites.
-``--jobs N`` grades N submissions at once (SQLite serialises the short gradebook writes; the
-per-submission retry covers a "database is locked").
+The grades go to ``course/grades-ASSIGNMENT.csv`` (feedback has the hidden tests stripped).
+Re-running is idempotent: every step overwrites.
 
 ``--workers N`` (a local Dask cluster) and ``--scheduler tcp://HOST:PORT`` (a running one) grade
 shards of students in worker processes instead, nbgrader running in-process there; see
@@ -26,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -261,7 +268,6 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
     import pickle
     import shutil
     import subprocess
-    import sys
     import tempfile
 
     from rl101.instructor import cluster as cl
@@ -279,14 +285,13 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
             (work / "out").mkdir()
             env = {**os.environ, "PATH": tools_path()}
             log = (work / "log").open("wb")
-            proc = subprocess.Popen([sys.executable, "-m", "rl101.instructor.cluster", "shard",
-                                     str(work / "job.pkl"), str(work / "out")],
+            proc = subprocess.Popen([*SHARD_COMMAND, str(work / "job.pkl"), str(work / "out")],
                                     stdout=log, stderr=subprocess.STDOUT, env=env,
                                     start_new_session=True)
             _LIVE.add(proc)
             done = 0
             # the first student also waits for the slot's set-up (generate_assignment)
-            deadline = time.monotonic() + timeout + 120
+            deadline = time.monotonic() + timeout + SETUP_GRACE
             stopped = False
             while True:
                 finished = proc.poll() is not None
@@ -318,6 +323,11 @@ def _local_shard(root: Path, common: dict, shard: list[str], *, timeout: float):
         finally:
             shutil.rmtree(work, ignore_errors=True)
 
+
+#: the single-machine grading process: ``SHARD_COMMAND JOB_FILE OUT_DIR``
+SHARD_COMMAND = [sys.executable, "-m", "rl101.instructor.cluster", "shard"]
+#: seconds a grading process may take to set up (generate_assignment) before its first student
+SETUP_GRACE = 120
 
 #: the shard processes running now (stopped when ``grade`` is interrupted)
 _LIVE: set = set()
