@@ -7,3 +7,13 @@ hidden-test stripping), ``integrity`` (AST scan of solution cells), ``sandbox`` 
 bubblewrap kernel that runs student code), ``sphinx_math`` (MathJax served from the build),
 ``chapters`` (the chapter registry that the pipeline, the toc check and the tests read).
 """
+
+import sys as _sys
+
+# jsonschema (imported by nbformat, hence by nbgrader and every tool here) imports the optional
+# rfc3987_syntax for its "iri" / "iri-reference" format checks, and that module compiles a
+# Lark grammar at import: about 1.7 s of CPU per process, paid by every `rl101` command and
+# every nbgrader process. No schema these tools validate uses those formats, so the instructor
+# processes go without them (only when jsonschema is not loaded yet: nothing loaded changes).
+if "jsonschema" not in _sys.modules:
+    _sys.modules.setdefault("rfc3987_syntax", None)

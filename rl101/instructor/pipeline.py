@@ -79,7 +79,10 @@ def ensure_tools_on_path() -> None:
 def nbgrader(root: Path, *args: str, check: bool = True, timeout: float | None = None,
              env: dict | None = None) -> subprocess.CompletedProcess:
     """Run an nbgrader command from ``course/`` with the course's config."""
-    cmd = [sys.executable, "-m", "nbgrader", *args]
+    # ``python -m nbgrader`` after rl101.instructor is imported (see its __init__: one
+    # slow optional import less per nbgrader process)
+    cmd = [sys.executable, "-c", "import runpy, rl101.instructor; "
+           "runpy.run_module('nbgrader', run_name='__main__', alter_sys=True)", *args]
     env = dict(os.environ if env is None else env)
     env["PATH"] = tools_path(env.get("PATH", ""))
     proc = subprocess.run(cmd, cwd=root / "course", capture_output=True, text=True,
