@@ -9,7 +9,7 @@ Terminal states hold ``V = 0``; with ``gamma = 1`` (episodic problems such as "2
 a policy must reach a terminal state from every state, otherwise its value is not defined and a
 ``ValueError`` says which state never terminates.
 
-Stopping rule (first lecture deck, after Puterman 1994, theorem 6.3.1): iterate until
+Stopping rule (the SCOOL deck, after Puterman 1994, theorem 6.3.1): iterate until
 
 .. math:: \|V_{k+1} - V_k\|_\infty < \epsilon \frac{1 - \gamma}{2 \gamma},
 
@@ -249,7 +249,7 @@ def policy_evaluation(
     r"""The value :math:`V^\pi` of a policy.
 
     ``method="linear"`` solves the Bellman equation exactly as a linear system
-    (first deck: :math:`(I - A) V = B` with :math:`A = \gamma P^\pi`, :math:`B = r^\pi`):
+    (the SCOOL deck: :math:`(I - A) V = B` with :math:`A = \gamma P^\pi`, :math:`B = r^\pi`):
 
     .. math:: (I - \gamma P^\pi) V^\pi = r^\pi
 

@@ -1,6 +1,6 @@
 r"""Deep Q-networks (DQN), Double DQN and prioritized replay, in PyTorch on the CPU.
 
-Q-learning with a neural network in place of the table (first deck: "trendy people call that
+Q-learning with a neural network in place of the table (the SCOOL deck: "trendy people call that
 deep RL though there is only shallow networks most of the times"). The pieces, each a small
 unit that the tests and the exercises check on its own:
 
@@ -28,8 +28,8 @@ bootstrap, ``truncated`` does not.
 References: Mnih et al. (2013, 2015); van Hasselt (2010); van Hasselt, Guez & Silver (2016);
 Schaul, Quan, Antonoglou & Silver (2016); Hessel et al. (2018); Lin (1992); Sutton & Barto
 (2018), sections 6.7 (maximization bias, Double Q-learning), 9-11 (function approximation);
-CleanRL's ``dqn.py`` (Huang et al., 2022) for the shape of the loop; the first, second and
-fourth decks (neural Q-learning, Algorithm 1, replay buffer, target network, extensions).
+CleanRL's ``dqn.py`` (Huang et al., 2022) for the shape of the loop; the SCOOL, RL 101 and
+Aguzzi decks (neural Q-learning, Algorithm 1, replay buffer, target network, extensions).
 """
 
 from __future__ import annotations
@@ -555,7 +555,7 @@ def dqn(
 ) -> Trained:
     r"""Deep Q-learning with experience replay and a target network (Mnih et al., 2015).
 
-    Algorithm 1 of the paper (second deck), with the terminal case:
+    Algorithm 1 of the paper (the RL 101 deck), with the terminal case:
 
     * initialise the replay memory :math:`\mathcal{D}`, the Q-network :math:`\theta` and the
       target network :math:`\theta^- = \theta`;

@@ -1,7 +1,7 @@
 r"""Value-function approximation: features, semi-gradient TD and SARSA, LSTD, approximate and
 fitted Q-iteration, and the deadly triad.
 
-When the state space is too large for a table (the second deck's 7-DoF arm, Go, chess) the
+When the state space is too large for a table (the RL 101 deck's 7-DoF arm, Go, chess) the
 value is a function with parameters, :math:`\hat v(s, \mathbf{w}) = \mathbf{w}^\top
 \mathbf{x}(s)` for *linear* features :math:`\mathbf{x}(s) \in \mathbb{R}^d`.
 
@@ -15,7 +15,7 @@ value is a function with parameters, :math:`\hat v(s, \mathbf{w}) = \mathbf{w}^\
   :func:`on_policy_distribution`.
 * **Control**: :func:`semi_gradient_sarsa` (any Gymnasium env, tile-coded),
   :func:`mountain_car_sarsa` (Sutton & Barto's figures 10.1-10.2, many runs at once).
-* **Batch (offline) control**: :func:`approximate_q_iteration` (the second deck's approximate
+* **Batch (offline) control**: :func:`approximate_q_iteration` (the RL 101 deck's approximate
   Q-iteration with its projection step; ``alpha = 1`` is least-squares Q-iteration,
   :func:`least_squares_q_iteration`), :func:`fitted_q_iteration` (extra-trees, Ernst et al.
   2005); :func:`mdp_transitions` turns a known MDP into a weighted batch.
@@ -27,7 +27,7 @@ Randomness only through ``rng`` (a ``numpy.random.Generator``).
 References: Sutton & Barto (2018), chapters 9-11; Bradtke & Barto (1996) (LSTD); Tsitsiklis &
 Van Roy (1997) (the TD fixed point); Ernst, Geurts & Wehenkel (2005) (fitted Q-iteration);
 Riedmiller (2005) (NFQ); Busoniu et al. (2010) (least-squares approximate Q-iteration, the
-second deck); Baird (1995); Sutton et al. (2009) (TDC).
+the RL 101 deck); Baird (1995); Sutton et al. (2009) (TDC).
 """
 
 from __future__ import annotations
@@ -391,7 +391,7 @@ def semi_gradient_td0_update(w, x, r: float, x2, done: bool, *, alpha: float,
     :math:`r + \gamma \hat v(s', \mathbf{w})` is treated as a constant; only
     :math:`\nabla_{\mathbf{w}} \hat v(s, \mathbf{w}) = \mathbf{x}(s)` is followed. The sign
     is ``+``: it is gradient *descent* on :math:`\frac12 [\text{target} - \hat v(s)]^2`,
-    whose gradient is :math:`-[\text{target} - \hat v(s)]\,\mathbf{x}(s)`; the first deck's
+    whose gradient is :math:`-[\text{target} - \hat v(s)]\,\mathbf{x}(s)`; the SCOOL deck's
     "computing V by gradient descent" slide writes ``V(x_{t+1}) <- V(x_t) - eta [...]``,
     which updates the wrong state with the wrong sign.
 
@@ -687,7 +687,7 @@ def project(v, features, mu) -> np.ndarray:
     the features: :math:`\Pi v = \Phi (\Phi^\top D \Phi)^{-1} \Phi^\top D v` (S,).
 
     :math:`\Pi v` is the representable value function closest to ``v`` in
-    :math:`\|u\|_\mu^2 = \sum_s \mu(s) u(s)^2`; the second deck's "projection step" of
+    :math:`\|u\|_\mu^2 = \sum_s \mu(s) u(s)^2`; the RL 101 deck's "projection step" of
     approximate Q-iteration is this projection on the sampled pairs. Sutton & Barto (2018),
     section 11.4.
     """
@@ -1022,7 +1022,7 @@ def approximate_q_iteration(transitions, features, *, n_actions: int, gamma: flo
                             ) -> QIteration:
     r"""Approximate Q-iteration with linear features on a batch of transitions.
 
-    The second deck's three steps (after Busoniu et al. 2010), for :math:`n = 0, 1, \dots`:
+    The RL 101 deck's three steps (after Busoniu et al. 2010), for :math:`n = 0, 1, \dots`:
 
     1. *update* on every sample :math:`l`:
        :math:`q_l = (1 - \alpha)\, \hat Q_n(s_l, a_l) + \alpha \bigl(r_l + \gamma
@@ -1151,7 +1151,7 @@ def fitted_q_iteration(transitions, *, n_actions: int, gamma: float, n_iter: int
                        min_samples_split: int = 2, regressor=None) -> FittedQ:
     r"""Fitted Q-iteration (Ernst, Geurts & Wehenkel 2005) with extra-trees.
 
-    The second deck's "offline non-parametric approximate Q-iteration": for
+    The RL 101 deck's "offline non-parametric approximate Q-iteration": for
     :math:`n = 0, 1, \dots`, build the regression set
     :math:`\{((s_l, a_l),\, r_l + \gamma \max_{a'} \hat Q_n(s'_l, a'))\}` (no max term when
     :math:`s'_l` is terminal) and fit :math:`\hat Q_{n+1}` by supervised learning, here an

@@ -1,7 +1,7 @@
 r"""Solving an MDP by linear programming, primal and dual.
 
 The optimal values :math:`V^*` are the smallest :math:`V` that satisfy every Bellman inequality
-:math:`V \ge T V`, which is a linear program (first lecture deck, after Puterman 1994, section
+:math:`V \ge T V`, which is a linear program (the SCOOL deck, after Puterman 1994, section
 6.9). Its dual reads as a flow problem over discounted state-action occupation measures
 :math:`\xi(x, a)`, whose support is an optimal policy.
 
@@ -13,7 +13,7 @@ Terminal states hold ``V = 0``: they get no variable and no constraint, which is
 
 References: Puterman (1994), *Markov Decision Processes*, section 6.9; de Farias & Van Roy
 (2003), "The linear programming approach to approximate dynamic programming", *Operations
-Research* 51(6); the first lecture deck (the LP formulation of the Bellman equation).
+Research* 51(6); the SCOOL deck (the LP formulation of the Bellman equation).
 """
 
 from __future__ import annotations
@@ -164,7 +164,7 @@ def solve_lp(
 
     **Primal** (``dual=False``), one variable per non-terminal state, one constraint per
     non-terminal state-action pair (:math:`\mathcal{X}^+` the non-terminal states,
-    :math:`V = 0` on terminal ones, :math:`w = 1` by default as in the first deck):
+    :math:`V = 0` on terminal ones, :math:`w = 1` by default as in the SCOOL deck):
 
     .. math::
 
@@ -236,7 +236,7 @@ def solve_lp(
         ``gamma = 1`` without termination guarantees, bad ``weights``, or a solver status
         other than ``"Optimal"`` (named in the message).
 
-    References: Puterman (1994), section 6.9; de Farias & Van Roy (2003); the first lecture deck.
+    References: Puterman (1994), section 6.9; de Farias & Van Roy (2003); the SCOOL deck.
     """
     if not isinstance(mdp, MDP):
         raise TypeError(f"solve_lp expects an rl101.mdp.MDP; got {type(mdp).__name__}")

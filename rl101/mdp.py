@@ -1,7 +1,7 @@
 r"""Finite Markov decision processes as arrays.
 
 An MDP is the tuple :math:`(\mathcal{X}, \mathcal{A}, \mathcal{P}, \mathcal{R}, \gamma)` of the
-first lecture deck, stored as
+SCOOL deck, stored as
 
 * ``P`` of shape ``(S, A, S)``: ``P[s, a, s2] = Pr(s2 | s, a)``;
 * ``R`` of shape ``(S, A, S)``: the reward of the transition ``s --a--> s2``;

@@ -24,7 +24,7 @@ from rl101 import dp, envs, plots
 
 __all__ = ["GridResult", "solve_grid", "grid_explorer", "static_panel", "DEFAULT_SETTINGS"]
 
-#: The settings :func:`static_panel` draws by default: the CS188 grid of the third deck
+#: The settings :func:`static_panel` draws by default: the CS188 grid of the Lecture 13 deck
 #: (noise 0.2, discount 0.9, no living reward), then one change at a time.
 DEFAULT_SETTINGS: tuple[dict, ...] = (
     {"noise": 0.2, "gamma": 0.9, "living_reward": 0.0},

@@ -2,7 +2,7 @@
 
 MDP factories (the public API contract):
 
-* :func:`little_mdp` -- the first deck's 3-state MDP, ``gamma = 0.9``;
+* :func:`little_mdp` -- the SCOOL deck's 3-state MDP, ``gamma = 0.9``;
 * :func:`dice21` -- "21 with a dice", ``gamma = 1``;
 * :func:`gridworld` -- a gridworld from a preset name (:data:`PRESETS`: ``"book"``,
   ``"maze"``, ``"mouse"``, ``"worked"``, ``"cliff"``) or a text layout.
@@ -29,12 +29,12 @@ id                                    environment
 ``rl101/RandomWalk19-v0``             :func:`random_walk` ``(19)`` (Sutton & Barto 7.1)
 ``rl101/RandomWalk1000-v0``           :func:`~rl101.envs.approx.random_walk_1000`
                                       (Sutton & Barto 9.1)
-``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (first deck's maze,
+``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (the SCOOL deck's maze,
                                       4-neighbour perception; not tabular: no ``P``)
 ====================================  =============================================
 
 :data:`ENV_IDS` lists the tabular ones (each has ``env.unwrapped.mdp`` and ``P``);
-:data:`PARTIAL_ENV_IDS` the partially observed ones. The first deck's non-stationary maze
+:data:`PARTIAL_ENV_IDS` the partially observed ones. The SCOOL deck's non-stationary maze
 experiments: :func:`maze_schedule` (an ``episode -> env`` callable for the learners),
 :data:`MAZE_VARIANTS`, :func:`maze_mdp` (the fully observed maze), :class:`EnvSchedule`.
 

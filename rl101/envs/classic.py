@@ -1,4 +1,4 @@
-r"""The first lecture deck's two small MDPs: "my little MDP" and "21 with a dice".
+r"""The SCOOL deck's two small MDPs: "my little MDP" and "21 with a dice".
 
 Both are returned as :class:`~rl101.mdp.MDP` objects by :func:`little_mdp` and :func:`dice21`,
 and as Gymnasium environments by :class:`LittleMDPEnv` and :class:`Dice21Env` (registered as
@@ -19,7 +19,7 @@ STOP = 1
 
 
 def little_mdp() -> MDP:
-    r"""The running example of the first deck ("my little MDP"): 3 states, 3 actions.
+    r"""The running example of the SCOOL deck ("my little MDP"): 3 states, 3 actions.
 
     States ``0, 1, 2``; actions labelled ``"a", "b", "c"`` (indices 0, 1, 2); transitions are
     deterministic; every transition returns 0 except the transition from 2 to 0, which returns
@@ -63,7 +63,7 @@ def little_mdp() -> MDP:
 
 
 def dice21() -> MDP:
-    r""""21 with a dice", the first deck's exercise, as an episodic MDP with :math:`\gamma = 1`.
+    r""""21 with a dice", the SCOOL deck's exercise, as an episodic MDP with :math:`\gamma = 1`.
 
     Rules (from the deck): roll a six-sided dice, its face is your initial score; then
     repeatedly either roll again, adding the face to your score, or stop. We complete them
@@ -108,7 +108,7 @@ def dice21() -> MDP:
 
 
 class LittleMDPEnv(TabularEnv):
-    """The first deck's "little MDP" as a Gymnasium environment (``rl101/LittleMDP-v0``).
+    """The SCOOL deck's "little MDP" as a Gymnasium environment (``rl101/LittleMDP-v0``).
 
     ## Description
     Three states ``0, 1, 2`` and three actions ``a, b, c`` with deterministic transitions

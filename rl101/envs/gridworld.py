@@ -36,7 +36,7 @@ a move that enters a special cell (terminal or cliff) pays the cell's legend rew
 * in addition to it (``reward_mode="add"``, Russell & Norvig's :math:`R(s) = -0.04` per
   non-terminal state, which reproduces their values exactly), or
 * instead of it (``reward_mode="replace"``: "+10 for reaching the goal, -1 for all other
-  turns" of the fourth deck, the mouse deck's "cat: -1000", Sutton & Barto's cliff, whose
+  turns" of the topic notes, the RL 101 deck's "cat: -1000", Sutton & Barto's cliff, whose
   step into the cliff pays -100 and not -101).
 
 References: Russell & Norvig, *Artificial Intelligence: A Modern Approach*, section 17.1
@@ -168,7 +168,7 @@ class GridPreset:
 
 PRESETS: Mapping[str, GridPreset] = MappingProxyType({
     # Russell & Norvig's 4x3 world; noise / discount / living reward of the Berkeley slides of
-    # the third deck ("Noise = 0.2 Discount = 0.9 Living reward = 0"); R&N's own numbers need
+    # the Lecture 13 deck ("Noise = 0.2 Discount = 0.9 Living reward = 0"); R&N's own numbers need
     # living_reward=-0.04, gamma=1.
     "book": GridPreset(
         layout=(
@@ -178,9 +178,9 @@ PRESETS: Mapping[str, GridPreset] = MappingProxyType({
         ),
         rewards={"+": 1.0, "-": -1.0},
         max_episode_steps=200,
-        source="Russell & Norvig 17.1; deck 'Lecture 13' (CS188 grid) and the topic notes",
+        source="Russell & Norvig 17.1; the Lecture 13 deck (CS188 grid) and the topic notes",
     ),
-    # Sutton & Barto's Dyna maze (example 8.1, 6x9) with the first deck's reward: 100 at the
+    # Sutton & Barto's Dyna maze (example 8.1, 6x9) with the SCOOL deck's reward: 100 at the
     # goal, 0 otherwise; the agent starts "from any location" (no S: uniform start).
     "maze": GridPreset(
         layout=(
@@ -195,9 +195,9 @@ PRESETS: Mapping[str, GridPreset] = MappingProxyType({
         noise=0.0,
         reward_mode="replace",
         max_episode_steps=5000,
-        source="first deck (maze escape, r = 100 at the goal); Sutton & Barto example 8.1",
+        source="the SCOOL deck (maze escape, r = 100 at the goal); Sutton & Barto example 8.1",
     ),
-    # The second deck's mouse: cheese (G) +100, cat (C) -1000, step -1, deterministic moves;
+    # The RL 101 deck's mouse: cheese (G) +100, cat (C) -1000, step -1, deterministic moves;
     # its Q(s, a) = r + max Q(s', a) has no discount. The bottom row is the deck's walk
     # (mouse, two steps, a cat, the cheese).
     "mouse": GridPreset(
@@ -214,7 +214,7 @@ PRESETS: Mapping[str, GridPreset] = MappingProxyType({
         gamma=1.0,
         reward_mode="replace",
         max_episode_steps=200,
-        source="deck 'Reinforcement Learning 101' (find the cheese, avoid the cat)",
+        source="the RL 101 deck (find the cheese, avoid the cat)",
     ),
     # The topic notes' Q-learning worked example: 10x10, (x, y) with y up, start (0, 0),
     # goal (6, 6) (Q((5,6), East) = 10), "+10 for reaching goal, -1 for all other turns".
