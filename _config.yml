@@ -66,6 +66,13 @@ sphinx:
     - rl101.instructor.sphinx_math
   config:
     html_copy_source: false
+    # the book's own CSS (book/_static/rl101.css: wide equations scroll)
+    html_static_path: ["book/_static"]
+    html_css_files: ["rl101.css"]
+    # one search box: the header's search button stays; the sidebar's search field goes
+    # (sphinx-book-theme's default sidebar minus search-button-field.html)
+    html_sidebars:
+      "**": ["navbar-logo.html", "icon-links.html", "sbt-sidebar-nav.html"]
     html_show_sourcelink: false
     nb_execution_show_tb: true
     nb_merge_streams: true

@@ -36,6 +36,7 @@ __all__ = [
     "learning_curves",
     "action_values",
     "mdp_graph",
+    "backup_diagram",
 ]
 
 WALL_COLOUR = "#404040"
@@ -631,3 +632,105 @@ def _self_loop(ax: Axes, p, outward, radius: float, text: str, style: dict,
     ax.text(*at, text, ha=ha, va=va, fontsize=fontsize, color=style["color"], zorder=6,
             bbox=dict(boxstyle="round,pad=0.2", facecolor="white", edgecolor="none",
                       alpha=0.85))
+
+
+# -- backup diagrams -------------------------------------------------------------------------
+#: The backups :func:`backup_diagram` draws: for each, the levels below the root (``"x"`` a
+#: state, ``"a"`` an action), how many children a node has at each level (``None``: all of
+#: them, a full expectation; ``1``: one sample), the levels whose branches are maximised over
+#: (an arc, as in Sutton & Barto's figures), and a caption.
+BACKUPS: Mapping[str, dict] = {
+    "v_pi": dict(levels="xax", samples=(None, None), max=(), terminal=False,
+                 caption=r"$V^\pi$: iterative policy evaluation"),
+    "q_pi": dict(levels="axa", samples=(None, None), max=(), terminal=False,
+                 caption=r"$Q^\pi$: Q-policy evaluation"),
+    "v_star": dict(levels="xax", samples=(None, None), max=(0,), terminal=False,
+                   caption=r"$V^*$: value iteration"),
+    "q_star": dict(levels="axa", samples=(None, None), max=(1,), terminal=False,
+                   caption=r"$Q^*$: Q-value iteration"),
+    "td0": dict(levels="xax", samples=(1, 1), max=(), terminal=False,
+                caption="TD(0)"),
+    "sarsa": dict(levels="axa", samples=(1, 1), max=(), terminal=False,
+                  caption="SARSA"),
+    "expected_sarsa": dict(levels="axa", samples=(1, None), max=(), terminal=False,
+                           caption="expected SARSA"),
+    "q_learning": dict(levels="axa", samples=(1, None), max=(1,), terminal=False,
+                       caption="Q-learning"),
+    "mc": dict(levels="xaxaxax", samples=(1, 1, 1, 1, 1, 1), max=(), terminal=True,
+               caption="Monte Carlo"),
+}
+
+
+def backup_diagram(kind: str, *, ax: Axes | None = None, branching: int = 3,
+                   title: str | None = None, fontsize: float = 10) -> Axes:
+    r"""A backup diagram (Sutton & Barto, sections 3.5 and 6.1-6.6): what one update looks at.
+
+    Open circles are states, solid dots actions; the root (top) is what the update changes.
+    A node with ``branching`` children is an expectation over all of them (a full backup,
+    dynamic programming), a node with one child a *sample* (a learning method); an arc across
+    the branches of a node is a maximum. ``kind`` is one of :data:`BACKUPS`:
+
+    ========================  =====================================================
+    ``"v_pi"``, ``"q_pi"``    Bellman expectation backups (policy evaluation)
+    ``"v_star"``, ``"q_star"`` Bellman optimality backups (value iteration)
+    ``"td0"``, ``"sarsa"``    one sampled step
+    ``"expected_sarsa"``      a sampled step, then the expectation over :math:`\pi`
+    ``"q_learning"``          a sampled step, then the maximum over the actions
+    ``"mc"``                  a sampled episode down to a terminal state (a square)
+    ========================  =====================================================
+
+    Returns the Axes, titled with the backup's name; nothing is computed.
+    """
+    if kind not in BACKUPS:
+        raise ValueError(f"unknown backup {kind!r}; expected one of {sorted(BACKUPS)}")
+    if int(branching) < 2:
+        raise ValueError(f"branching must be at least 2, got {branching}")
+    from matplotlib.patches import Arc
+
+    spec = BACKUPS[kind]
+    levels, samples = spec["levels"], spec["samples"]
+    depth = len(levels) - 1
+    ax = _new_ax(ax, (2.2, 0.6 * depth + 0.9))
+    r_state, r_action = 0.16, 0.07
+    # positions: the leaves evenly spaced, every node centred over its descendants
+    counts = [1]
+    for lev in range(depth):
+        counts.append(counts[-1] * (samples[lev] or branching))
+    leaves = (np.arange(counts[-1]) - (counts[-1] - 1) / 2) * 0.42
+    nodes = []
+    for lev in range(depth + 1):
+        block = counts[-1] // counts[lev]
+        nodes.append([(float(leaves[j * block:(j + 1) * block].mean()), -float(lev))
+                      for j in range(counts[lev])])
+    # edges first, then the nodes over them
+    for lev in range(depth):
+        n = samples[lev] or branching
+        for i, (x0, y0) in enumerate(nodes[lev]):
+            children = nodes[lev + 1][i * n:(i + 1) * n]
+            for x1, y1 in children:
+                ax.plot([x0, x1], [y0, y1], color="black", linewidth=1.1, zorder=1)
+            if lev in spec["max"] and len(children) > 1:
+                # from the leftmost branch to the rightmost, counter-clockwise, below the node
+                left = np.degrees(np.arctan2(children[0][1] - y0, children[0][0] - x0))
+                right = np.degrees(np.arctan2(children[-1][1] - y0, children[-1][0] - x0))
+                ax.add_patch(Arc((x0, y0), 0.6, 0.6, theta1=left % 360, theta2=right % 360,
+                                 color="black", linewidth=1.1, zorder=1))
+    for lev, row in enumerate(nodes):
+        kind_here = levels[lev]
+        last = lev == depth
+        for x, y in row:
+            if kind_here == "x" and last and spec["terminal"]:
+                ax.add_patch(Rectangle((x - 0.13, y - 0.13), 0.26, 0.26, facecolor="#b0b0b0",
+                                       edgecolor="black", zorder=2))
+            elif kind_here == "x":
+                ax.add_patch(Circle((x, y), r_state, facecolor="white", edgecolor="black",
+                                    linewidth=1.2, zorder=2))
+            else:
+                ax.add_patch(Circle((x, y), r_action, facecolor="black", zorder=2))
+    half = max(abs(x) for row in nodes for x, _ in row) + 0.4
+    ax.set_xlim(-max(half, 0.9), max(half, 0.9))
+    ax.set_ylim(-depth - 0.35, 0.35)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(spec["caption"] if title is None else title, fontsize=fontsize)
+    return ax

@@ -243,3 +243,32 @@ def test_static_panel_returns_a_figure():
     assert any("unbounded" in t for t in texts)
     with pytest.raises(ValueError):
         widgets.static_panel([])
+
+
+@pytest.mark.parametrize("kind", sorted(plots.BACKUPS))
+def test_backup_diagram_draws_the_nodes_of_its_backup(kind):
+    """A full backup has `branching` children per node, a sampled one a single child; the
+    maxima carry an arc; Monte Carlo ends in a terminal square."""
+    from matplotlib.patches import Arc, Circle, Rectangle
+
+    ax = plots.backup_diagram(kind, branching=3)
+    spec = plots.BACKUPS[kind]
+    expected, width = 1, 1
+    for n in spec["samples"]:
+        width *= n or 3
+        expected += width
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    squares = [p for p in ax.patches if isinstance(p, Rectangle)]
+    arcs = [p for p in ax.patches if isinstance(p, Arc)]
+    assert len(circles) + len(squares) == expected
+    assert len(squares) == (1 if spec["terminal"] else 0)
+    n_max = sum(int(np.prod([s or 3 for s in spec["samples"][:lev]])) for lev in spec["max"])
+    assert len(arcs) == n_max
+    assert ax.get_title()
+
+
+def test_backup_diagram_rejects_unknown_kinds():
+    with pytest.raises(ValueError, match="unknown backup"):
+        plots.backup_diagram("v_star_star")
+    with pytest.raises(ValueError, match="branching"):
+        plots.backup_diagram("v_pi", branching=1)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import http.server
+import json
 import re
 import shutil
 import subprocess
@@ -75,11 +76,71 @@ def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+#: Injected into a page served with ``?probe``: once MathJax has typeset the page, it measures
+#: what a reader sees and writes it, as JSON, into ``<pre id="rl101-probe">`` for --dump-dom.
+#: A display equation is "cut off" when its content reaches past the right edge of the text
+#: column and no element between it and the column scrolls horizontally.
+PROBE = r"""<script>
+window.addEventListener("load", function () {
+  function scrolls(el) {
+    var o = getComputedStyle(el).overflowX;
+    return o === "auto" || o === "scroll";
+  }
+  function visible(el) {
+    var r = el.getBoundingClientRect();
+    return el.offsetParent !== null && r.width > 0 && r.height > 0;
+  }
+  function measure() {
+    var out = {equations: [], headings: [], search: 0};
+    var col = document.querySelector("article.bd-article") || document.querySelector("main");
+    var right = col.getBoundingClientRect().right;
+    document.querySelectorAll('mjx-container[display="true"]').forEach(function (el) {
+      var rect = el.getBoundingClientRect();
+      var content = rect.left + el.scrollWidth;
+      var scroller = null;
+      for (var e = el; e && e !== col; e = e.parentElement) {
+        if (scrolls(e) && e.scrollWidth > e.clientWidth + 1) { scroller = e; break; }
+      }
+      var ok = scroller ? scroller.getBoundingClientRect().right <= right + 1
+                        : content <= right + 1;
+      out.equations.push({ok: ok, content: Math.round(content), column: Math.round(right),
+                          scrolls: !!scroller, tex: (el.textContent || "").slice(0, 60)});
+    });
+    document.querySelectorAll("h1, h2, h3, h4").forEach(function (h) {
+      out.headings.push(h.textContent.replace(/[#\u00b6]\s*$/, "").trim());
+    });
+    document.querySelectorAll(".search-button, .search-button-field, form.bd-search")
+      .forEach(function (el) {
+        if (visible(el) && !el.closest(".search-button__wrapper")) { out.search += 1; }
+      });
+    var pre = document.createElement("pre");
+    pre.id = "rl101-probe";
+    pre.textContent = JSON.stringify(out);
+    document.body.appendChild(pre);
+  }
+  var ready = (window.MathJax && MathJax.startup && MathJax.startup.promise) || Promise.resolve();
+  ready.then(function () { setTimeout(measure, 200); });
+});
+</script>"""
+
+
 @pytest.fixture(scope="module")
 def server(site):
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args):
             pass
+
+        def do_GET(self):  # noqa: N802 - the http.server API
+            path, _, query = self.path.partition("?")
+            if "probe" not in query.split("&") or not path.endswith(".html"):
+                return super().do_GET()
+            file = site["html"] / path.lstrip("/")
+            body = file.read_text().replace("</body>", PROBE + "</body>").encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
 
     httpd = http.server.ThreadingHTTPServer(
         ("127.0.0.1", 0), functools.partial(Quiet, directory=str(site["html"])))
@@ -133,3 +194,41 @@ def test_launch_buttons_open_the_student_repository(site):
     for link in launches:
         assert "rl101-student" in link and f"book/exercises/{CHAPTERS[0]}.ipynb" in link, link
         assert "course/source" not in link and "/course/" not in link
+
+
+def probe(server: str, page: str, tmp: Path) -> dict:
+    """What a reader sees on ``page`` at 1280 px (:data:`PROBE`), measured in Chromium."""
+    dom = _chrome(["--window-size=1280,2000", "--dump-dom", f"{server}/{page}?probe"],
+                  tmp).stdout
+    found = re.search(r'<pre id="rl101-probe">(.*?)</pre>', dom, flags=re.S)
+    assert found, f"the probe did not run on {page}: {dom[:300]}"
+    import html as _html
+
+    return json.loads(_html.unescape(found.group(1)))
+
+
+#: a heading whose own text starts with a number after Sphinx's section number:
+#: "2.14.1. 1. The Bellman equation" (the notebook numbered it, and so did the website)
+DOUBLE_NUMBER = re.compile(r"^\s*\d+(?:\.\d+)*\.?\s+\d+[a-z]?[.)]\s")
+
+PAGES = [f"book/{a}.html" for a in CHAPTERS] + [f"book/exercises/{a}.html" for a in CHAPTERS]
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_page_layout_in_a_browser(site, server, page, tmp_path):
+    """No heading numbered twice, no display equation cut off at the column's edge (it fits,
+    or it scrolls), one search box."""
+    seen = probe(server, page, tmp_path / "profile")
+    twice = [h for h in seen["headings"] if DOUBLE_NUMBER.match(h)]
+    assert not twice, f"{page}: headings numbered twice: {twice}"
+    cut = [e for e in seen["equations"] if not e["ok"]]
+    assert not cut, (f"{page}: {len(cut)} display equation(s) wider than the text column "
+                     f"without a scrollbar, e.g. {cut[0]}")
+    assert seen["search"] == 1, f"{page}: {seen['search']} visible search boxes, expected one"
+
+
+def test_double_number_rule():
+    assert DOUBLE_NUMBER.match("2.14.1. 1. The Bellman equation")
+    assert DOUBLE_NUMBER.match("3.14.7. 7a. The short way")
+    assert not DOUBLE_NUMBER.match("2.14.1. Exercise 1 — The Bellman equation")
+    assert not DOUBLE_NUMBER.match("5.6. 21 with a dice")

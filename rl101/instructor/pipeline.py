@@ -173,8 +173,34 @@ def generate_release(root: Path, names: list[str] | None = None, *,
     return out
 
 
+#: a heading that numbers itself ("## 1. The Bellman equation", "### 7a) ..."): on the website
+#: Sphinx numbers the exercise page's sections too, which would read "2.14.1. 1. The ..."
+_NUMBERED_HEADING = re.compile(r"^(#{1,6})[ \t]+(\d+[a-z]?)[.)][ \t]+(?=\S)", re.M)
+
+
+def website_headings(source: str) -> str:
+    """A markdown cell's text with self-numbered headings renamed for the website:
+    ``## 2. Title`` becomes ``## Exercise 2 — Title``, as the other chapters write them, so that
+    the page reads "2.14.2. Exercise 2 — Title" and not "2.14.2. 2. Title"."""
+    return _NUMBERED_HEADING.sub(lambda m: f"{m.group(1)} Exercise {m.group(2)} — ", source)
+
+
+def _website_notebook(nb: Path) -> bytes:
+    """The bytes of a release notebook as the website shows it (:func:`website_headings`)."""
+    raw = nb.read_bytes()
+    book = nbformat.reads(raw.decode("utf-8"), as_version=4)
+    changed = False
+    for cell in book.cells:
+        if cell.cell_type == "markdown":
+            text = website_headings(cell.source)
+            changed |= text != cell.source
+            cell.source = text
+    return (nbformat.writes(book) + "\n").encode("utf-8") if changed else raw
+
+
 def place_exercises(root: Path, releases: list[Path]) -> list[Path]:
-    """Copy release notebooks to ``book/exercises/`` (generated, git-ignored).
+    """Copy release notebooks to ``book/exercises/`` (generated, git-ignored), with
+    self-numbered headings renamed (:func:`website_headings`; the bundle keeps the release).
 
     An unchanged notebook is left as it is (same bytes), so Sphinx sees nothing to rebuild;
     anything else in the folder is removed.
@@ -184,8 +210,10 @@ def place_exercises(root: Path, releases: list[Path]) -> list[Path]:
     placed = []
     for nb in releases:
         target = dest / nb.name
-        if not (target.is_file() and target.read_bytes() == nb.read_bytes()):
-            shutil.copy2(nb, target)
+        data = _website_notebook(nb)
+        if not (target.is_file() and target.read_bytes() == data):
+            target.write_bytes(data)
+            shutil.copystat(nb, target)
         placed.append(target)
     for extra in set(dest.iterdir()) - set(placed):
         shutil.rmtree(extra) if extra.is_dir() else extra.unlink()
