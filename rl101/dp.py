@@ -45,6 +45,7 @@ __all__ = [
     "policy_iteration",
     "value_iteration",
     "value_iteration_sweeps",
+    "q_value_iteration",
     "stop_threshold",
     "check_terminates",
     "non_terminating_states",
@@ -168,7 +169,7 @@ def bellman_expectation(mdp: MDP, policy, V: np.ndarray) -> np.ndarray:
 
 def bellman_optimality(mdp: MDP, V: np.ndarray) -> np.ndarray:
     r"""The Bellman optimality operator
-    :math:`(T V)(s) = \max_a \sum_{s'} P(s, a, s') [R(s, a, s') + \gamma V(s')]`; (S,) -> (S,)."""
+    :math:`(T^* V)(x) = \max_a \sum_{x'} P(x' \mid x, a) [r(x, a, x') + \gamma V(x')]`; (S,) -> (S,)."""
     out = mdp.backup(V).max(axis=1)
     out[mdp.terminal] = 0.0
     return out
@@ -485,3 +486,50 @@ def value_iteration(
     if keep_history:
         info["history"] = history
     return Solution(V, pi, info)
+
+
+def q_value_iteration(mdp: MDP, *, tol: float = 1e-6, max_iter: int = 1_000_000) -> Solution:
+    r"""Value iteration on action values: the Bellman optimality backup for :math:`Q^*`.
+
+    .. math:: Q_{k+1}(x, a) = \sum_{x'} P(x' \mid x, a)
+              \bigl[r(x, a, x') + \gamma \max_{a'} Q_k(x', a')\bigr]
+              \quad \text{until} \quad
+              \|Q_{k+1} - Q_k\|_\infty < \epsilon \frac{1 - \gamma}{2 \gamma}
+
+    from :math:`Q_0 = 0`, with :math:`\max_{a'} Q_k(x', a') = 0` on terminal states. It is the
+    full-backup (dynamic programming) counterpart of Q-learning, which replaces the sum over
+    :math:`x'` by one sampled transition (chapter 3's table relating DP and TD). Since
+    :math:`\max_a Q_k = V_k` of :func:`value_iteration` and
+    :math:`\|V_{k+1} - V_k\| \le \|Q_{k+1} - Q_k\| \le \gamma \|V_k - V_{k-1}\|`, it stops at
+    the same sweep as value iteration or one sweep later.
+
+    Returns ``Solution(V, pi, info)`` with ``V = max_a Q`` (S,), ``pi`` greedy (lowest index
+    among ties) and ``info`` holding ``Q`` (S, A), ``n_iter``, ``deltas`` and ``threshold``.
+
+    Sutton & Barto (2018), equation 4.2 and section 6.5; Watkins (1989).
+    """
+    ck.check_mdp(mdp, "q_value_iteration")
+    ck.check_positive_int(max_iter, "max_iter", "q_value_iteration")
+    if mdp.gamma == 1 and not mdp.terminal.any():
+        raise ValueError("Q-value iteration with gamma = 1 needs an episodic MDP (terminal states)")
+    threshold = stop_threshold(mdp.gamma, tol)
+    Q = np.zeros(mdp.shape)
+    deltas: list[float] = []
+    for k in range(1, max_iter + 1):
+        V = Q.max(axis=1)
+        V[mdp.terminal] = 0.0
+        Q_new = mdp.backup(V)
+        Q_new[mdp.terminal] = 0.0
+        delta = float(np.max(np.abs(Q_new - Q))) if Q.size else 0.0
+        deltas.append(delta)
+        Q = Q_new
+        if delta < threshold:
+            break
+    else:
+        raise ValueError(f"Q-value iteration did not meet its stopping rule in {max_iter} sweeps "
+                         f"(last change {deltas[-1]:.3g}, threshold {threshold:.3g})")
+    V = Q.max(axis=1)
+    V[mdp.terminal] = 0.0
+    pi, _ = _argmax_first(Q, 1e-9)
+    return Solution(V, pi, {"Q": Q, "n_iter": len(deltas), "deltas": deltas,
+                            "threshold": threshold})

@@ -183,3 +183,47 @@ def test_bad_arguments():
         value_iteration(mdp, tol=0)
     with pytest.raises(ValueError, match="did not meet its stopping rule in 3 sweeps"):
         value_iteration(mdp.with_gamma(0.99), tol=1e-12, max_iter=3)
+
+
+# -- Q-value iteration: the full-backup counterpart of Q-learning ---------------------------
+@FAST
+@given(st.data())
+def test_q_value_iteration_matches_value_iteration(data):
+    """max_a Q_k is value iteration's V_k sweep for sweep: the same values, Q* = q_from_v(V*),
+    and the stopping sweep of value iteration or the next one."""
+    from rl101.dp import q_value_iteration
+
+    mdp = data.draw(st.one_of(mdps(), episodic_mdps()))
+    q = q_value_iteration(mdp, tol=1e-9)
+    exact = policy_iteration(mdp)
+    np.testing.assert_allclose(q.V, exact.V, atol=1e-8)
+    np.testing.assert_allclose(q.info["Q"], q_from_v(mdp, exact.V), atol=1e-8)
+    assert_optimal_up_to_ties(mdp, q.pi, exact.V)
+    assert q.info["deltas"][-1] < q.info["threshold"]
+    # |V_{k+1} - V_k| <= |Q_{k+1} - Q_k| <= gamma |V_k - V_{k-1}|: the same sweep or one later
+    n_vi = value_iteration(mdp, tol=1e-9).info["n_iter"]
+    assert n_vi <= q.info["n_iter"] <= n_vi + 1
+
+
+def test_q_value_iteration_on_the_little_mdp():
+    """Q*(x, a) of "my little MDP": V* = (0.81, 0.9, 1) / (1 - 0.9^3), and from 2 the paying
+    move a is worth 1 + 0.9 V*(0) while staying (b, c) is worth 0.9 V*(2)."""
+    from rl101 import envs
+    from rl101.dp import q_value_iteration
+
+    mdp = envs.little_mdp()
+    q = q_value_iteration(mdp)
+    V_star = np.array([0.81, 0.9, 1.0]) / (1 - 0.9**3)
+    np.testing.assert_allclose(q.V, V_star, atol=1e-6)
+    Q = q.info["Q"]
+    np.testing.assert_allclose(Q[2], [1 + 0.9 * V_star[0], 0.9 * V_star[2], 0.9 * V_star[2]],
+                               atol=1e-6)
+    np.testing.assert_array_equal(q.pi, [0, 0, 0])
+    assert q.info["n_iter"] == value_iteration(mdp).info["n_iter"]
+
+
+def test_q_value_iteration_rejects_gamma_one_without_terminal_states():
+    from rl101.dp import q_value_iteration
+
+    with pytest.raises(ValueError, match="episodic"):
+        q_value_iteration(random_mdp(3, 2, np.random.default_rng(0), gamma=1.0))
