@@ -168,8 +168,8 @@ def bellman_expectation(mdp: MDP, policy, V: np.ndarray) -> np.ndarray:
 
 
 def bellman_optimality(mdp: MDP, V: np.ndarray) -> np.ndarray:
-    r"""The Bellman optimality operator
-    :math:`(T^* V)(x) = \max_a \sum_{x'} P(x' \mid x, a) [r(x, a, x') + \gamma V(x')]`; (S,) -> (S,)."""
+    r"""The Bellman optimality operator, (S,) -> (S,):
+    :math:`(T^* V)(x) = \max_a \sum_{x'} P(x' \mid x, a) [r(x, a, x') + \gamma V(x')]`."""
     out = mdp.backup(V).max(axis=1)
     out[mdp.terminal] = 0.0
     return out
@@ -515,7 +515,7 @@ def q_value_iteration(mdp: MDP, *, tol: float = 1e-6, max_iter: int = 1_000_000)
     threshold = stop_threshold(mdp.gamma, tol)
     Q = np.zeros(mdp.shape)
     deltas: list[float] = []
-    for k in range(1, max_iter + 1):
+    for _ in range(max_iter):
         V = Q.max(axis=1)
         V[mdp.terminal] = 0.0
         Q_new = mdp.backup(V)

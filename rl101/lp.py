@@ -1,7 +1,7 @@
 r"""Solving an MDP by linear programming, primal and dual.
 
 The optimal values :math:`V^*` are the smallest :math:`V` that satisfy every Bellman inequality
-:math:`V \ge T V`, which is a linear program (the SCOOL deck, after Puterman 1994, section
+:math:`V \ge T^* V`, which is a linear program (the SCOOL deck, after Puterman 1994, section
 6.9). Its dual reads as a flow problem over discounted state-action occupation measures
 :math:`\xi(x, a)`, whose support is an optimal policy.
 

@@ -1,6 +1,6 @@
 r"""Finite Markov decision processes as arrays.
 
-An MDP is the tuple :math:`(\mathcal{X}, \mathcal{A}, \mathcal{P}, \mathcal{R}, \gamma)` of the
+An MDP is the tuple :math:`(\mathcal{X}, \mathcal{A}, P, r, \gamma)` of the
 SCOOL deck, stored as
 
 * ``P`` of shape ``(S, A, S)``: ``P[s, a, s2] = Pr(s2 | s, a)``;
@@ -9,7 +9,7 @@ SCOOL deck, stored as
 * ``terminal``: bool ``(S,)``; a terminal state is absorbing and pays nothing, so that
   solvers can fix ``V = 0`` there and handle ``gamma = 1`` for episodic problems.
 
-The expected reward :math:`r(s, a) = \sum_{s'} P(s, a, s') R(s, a, s')` is derived once and
+The expected reward :math:`r(s, a) = \sum_{s'} P(s' \mid s, a)\, r(s, a, s')` is derived once and
 kept as ``mdp.r``.
 
 Large MDPs are stored sparsely: pass ``P`` as a ``scipy.sparse`` matrix of shape ``(S * A, S)``
@@ -383,7 +383,7 @@ class MDP:
     def backup(self, V: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         r"""One Bellman backup of every state-action pair.
 
-        .. math:: Q(s, a) = r(s, a) + \gamma \sum_{s'} P(s, a, s') V(s')
+        .. math:: Q(s, a) = r(s, a) + \gamma \sum_{s'} P(s' \mid s, a) V(s')
 
         ``V`` has shape ``(S,)``; returns ``Q`` of shape ``(S, A)``. Terminal states keep
         ``Q = 0`` because they are absorbing with zero reward and solvers hold ``V = 0`` there.
@@ -405,8 +405,8 @@ class MDP:
     def policy_matrix(self, policy) -> tuple[Any, np.ndarray]:
         r"""The Markov chain of a policy: :math:`P^\pi` (S, S) and :math:`r^\pi` (S,).
 
-        .. math:: P^\pi(s, s') = \sum_a \pi(s, a) P(s, a, s'), \qquad
-                  r^\pi(s) = \sum_a \pi(s, a) r(s, a)
+        .. math:: P^\pi(s, s') = \sum_a \pi(a \mid s) P(s' \mid s, a), \qquad
+                  r^\pi(s) = \sum_a \pi(a \mid s) r(s, a)
 
         ``policy`` is a stochastic ``(S, A)`` array or a deterministic ``(S,)`` array of ints.
         ``P^\pi`` is dense for dense MDPs and ``scipy.sparse`` for sparse ones.

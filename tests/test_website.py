@@ -5,6 +5,7 @@ notebooks offered for download). Screenshots are kept in test-artifacts/."""
 from __future__ import annotations
 
 import functools
+import html
 import http.server
 import json
 import re
@@ -78,8 +79,11 @@ def _chromium() -> str | None:
 
 #: Injected into a page served with ``?probe``: once MathJax has typeset the page, it measures
 #: what a reader sees and writes it, as JSON, into ``<pre id="rl101-probe">`` for --dump-dom.
-#: A display equation is "cut off" when its content reaches past the right edge of the text
-#: column and no element between it and the column scrolls horizontally.
+#: A display equation is fine when it fits the text column, or when it is wider and a box
+#: inside the column scrolls it with a scrollbar that is always drawn: one that takes layout
+#: space and is styled (``::-webkit-scrollbar``), because Chromium and Safari on macOS and
+#: phones otherwise draw overlay scrollbars, invisible until one scrolls, and the formula
+#: looks cut off at the column's edge.
 PROBE = r"""<script>
 window.addEventListener("load", function () {
   function scrolls(el) {
@@ -97,14 +101,27 @@ window.addEventListener("load", function () {
     document.querySelectorAll('mjx-container[display="true"]').forEach(function (el) {
       var rect = el.getBoundingClientRect();
       var content = rect.left + el.scrollWidth;
-      var scroller = null;
+      var scroller = null, wider = false;
       for (var e = el; e && e !== col; e = e.parentElement) {
-        if (scrolls(e) && e.scrollWidth > e.clientWidth + 1) { scroller = e; break; }
+        if (e.scrollWidth > e.clientWidth + 1) {
+          wider = true;
+          if (scrolls(e)) { scroller = e; break; }
+        }
       }
-      var ok = scroller ? scroller.getBoundingClientRect().right <= right + 1
-                        : content <= right + 1;
+      var ok, bar = null;
+      if (scroller) {
+        var s = getComputedStyle(scroller);
+        var space = scroller.offsetHeight - scroller.clientHeight
+                    - parseFloat(s.borderTopWidth) - parseFloat(s.borderBottomWidth);
+        var styled = getComputedStyle(scroller, "::-webkit-scrollbar").height;
+        bar = {space: space, styled: styled};
+        ok = scroller.getBoundingClientRect().right <= right + 1 && space > 0
+             && styled !== "auto" && styled !== "";
+      } else {
+        ok = !wider && content <= right + 1;
+      }
       out.equations.push({ok: ok, content: Math.round(content), column: Math.round(right),
-                          scrolls: !!scroller, tex: (el.textContent || "").slice(0, 60)});
+                          scrollbar: bar, tex: (el.textContent || "").slice(0, 60)});
     });
     document.querySelectorAll("h1, h2, h3, h4").forEach(function (h) {
       out.headings.push(h.textContent.replace(/[#\u00b6]\s*$/, "").trim());
@@ -150,13 +167,15 @@ def server(site):
     httpd.shutdown()
 
 
-def _chrome(args: list[str], tmp: Path) -> subprocess.CompletedProcess:
+def _chrome(args: list[str], tmp: Path, *, hide_scrollbars: bool = True
+            ) -> subprocess.CompletedProcess:
     exe = _chromium()
     if exe is None:
         pytest.skip("chromium is not installed (apt-get install chromium; .ci/run does)")
     base = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--hide-scrollbars", f"--user-data-dir={tmp}",
+            "--disable-sync", *(["--hide-scrollbars"] if hide_scrollbars else []),
+            f"--user-data-dir={tmp}",
             "--virtual-time-budget=15000", "--run-all-compositor-stages-before-draw"]
     return subprocess.run(base + args, capture_output=True, text=True, timeout=120)
 
@@ -199,12 +218,10 @@ def test_launch_buttons_open_the_student_repository(site):
 def probe(server: str, page: str, tmp: Path) -> dict:
     """What a reader sees on ``page`` at 1280 px (:data:`PROBE`), measured in Chromium."""
     dom = _chrome(["--window-size=1280,2000", "--dump-dom", f"{server}/{page}?probe"],
-                  tmp).stdout
+                  tmp, hide_scrollbars=False).stdout
     found = re.search(r'<pre id="rl101-probe">(.*?)</pre>', dom, flags=re.S)
     assert found, f"the probe did not run on {page}: {dom[:300]}"
-    import html as _html
-
-    return json.loads(_html.unescape(found.group(1)))
+    return json.loads(html.unescape(found.group(1)))
 
 
 #: a heading whose own text starts with a number after Sphinx's section number:
@@ -223,7 +240,7 @@ def test_page_layout_in_a_browser(site, server, page, tmp_path):
     assert not twice, f"{page}: headings numbered twice: {twice}"
     cut = [e for e in seen["equations"] if not e["ok"]]
     assert not cut, (f"{page}: {len(cut)} display equation(s) wider than the text column "
-                     f"without a scrollbar, e.g. {cut[0]}")
+                     f"without an always-visible scrollbar, e.g. {cut[0]}")
     assert seen["search"] == 1, f"{page}: {seen['search']} visible search boxes, expected one"
 
 
@@ -232,3 +249,17 @@ def test_double_number_rule():
     assert DOUBLE_NUMBER.match("3.14.7. 7a. The short way")
     assert not DOUBLE_NUMBER.match("2.14.1. Exercise 1 — The Bellman equation")
     assert not DOUBLE_NUMBER.match("5.6. 21 with a dice")
+
+
+def test_website_headings_number_exercises_once():
+    """The pipeline renames self-numbered headings of the exercise pages (Sphinx numbers them
+    too) and leaves every other line alone."""
+    from rl101.instructor.pipeline import website_headings
+
+    assert website_headings("## 1. The Bellman equation (2 points)") == \
+        "## Exercise 1 — The Bellman equation (2 points)"
+    assert website_headings("### 7a) The short way") == "### Exercise 7a — The short way"
+    for keep in ("## Exercise 2 — Policy evaluation", "# Chapter 1 exercises", "1. a list item",
+                 "## 3.5 is not a heading number", "## 2024 in review"):
+        assert website_headings(keep) == keep
+    assert not DOUBLE_NUMBER.match("2.14.1. " + website_headings("## 1. Title")[3:])

@@ -212,8 +212,8 @@ def place_exercises(root: Path, releases: list[Path]) -> list[Path]:
         target = dest / nb.name
         data = _website_notebook(nb)
         if not (target.is_file() and target.read_bytes() == data):
+            # a fresh modification time (not the release's): Sphinx rebuilds pages by mtime
             target.write_bytes(data)
-            shutil.copystat(nb, target)
         placed.append(target)
     for extra in set(dest.iterdir()) - set(placed):
         shutil.rmtree(extra) if extra.is_dir() else extra.unlink()

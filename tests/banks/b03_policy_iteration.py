@@ -18,6 +18,7 @@ FUNCTIONS = {
     "route_params": "route_params",
     "pit_params": "pit_params",
     "turnback_params": "turnback_params",
+    "mouse_sweeps": "mouse_first_positive_sweep",
 }
 
 WRONG = [
@@ -342,6 +343,12 @@ WRONG = [
      'turnback_params = dict(gamma=1.0, noise=0.5, living_reward=-0.01)\n'),
     ("turnback_params", "no noise, almost free living",
      'turnback_params = dict(gamma=0.99, noise=0.0, living_reward=-0.001)\n'),
+    # -- mouse_sweeps ---------------------------------------------------------------------
+    ("mouse_sweeps", "counts the -1 moves only", 'mouse_first_positive_sweep = 5\n'),
+    ("mouse_sweeps", "the sweep at which value iteration stops",
+     'mouse_first_positive_sweep = 9\n'),
+    ("mouse_sweeps", "the deck's third iteration", 'mouse_first_positive_sweep = 3\n'),
+    ("mouse_sweeps", "a float, not an int", 'mouse_first_positive_sweep = 6.0\n'),
 ]
 
 #: correct answers written differently from the solution: they must get full marks
@@ -428,6 +435,9 @@ FEEDBACK = [
     ("high noise, tiny cost", ["turnback_params"], ["No parameters in the ranges make West"]),
     ("no special case for gamma = 0 (division by zero)",
      ["your code raised ZeroDivisionError"], []),
+    ("counts the -1 moves only", ["mouse_first_positive_sweep = 5", "moves that cost -1"],
+     ["The right number is"]),
+    ("the sweep at which value iteration stops", ["value iteration stops"], []),
 ]
 
 DELEGATE = {
