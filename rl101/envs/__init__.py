@@ -85,6 +85,7 @@ from rl101.envs.maze import (
 )
 from rl101.envs.tabular import TabularEnv, make_env, transition_table
 from rl101.envs.walks import RandomWalkEnv, random_walk, random_walk_values
+from rl101.envs import games  # noqa: E402  (chapter 11; registers rl101/TicTacToe-v0, ConnectFour-v0)
 
 __all__ = [
     "ACTIONS",
