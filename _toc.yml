@@ -36,6 +36,12 @@ parts:
       - file: book/08-dqn
         sections:
           - file: book/exercises/08-dqn
+  - caption: Games and search
+    numbered: true
+    chapters:
+      - file: book/11-alphazero
+        sections:
+          - file: book/exercises/11-alphazero
   - caption: For instructors
     chapters:
       - file: book/instructor-guide

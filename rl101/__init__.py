@@ -13,6 +13,8 @@ The library (flat, one module per algorithm family; it ships to students):
 * ``rl101.fa``: function approximation (features, tile coding, semi-gradient TD and SARSA, LSTD,
   approximate and fitted Q-iteration, Baird's counterexample and TDC);
 * ``rl101.dqn``: deep Q-networks (replay buffers, targets, the DQN loss, training; torch);
+* ``rl101.alphazero``: AlphaZero (PUCT search, the policy-value network and its loss, self-play;
+  torch); its games and exact solvers are ``rl101.envs.games``;
 * ``rl101.schedules``: step-size, exploration and temperature schedules;
 * ``rl101.plots``, ``rl101.widgets``: the chapters' figures and interactive explorers;
 * ``rl101.grading``: the helpers the exercise notebooks' tests are written with;

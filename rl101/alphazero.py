@@ -51,7 +51,8 @@ __all__ = [
     "puct_scores", "select_action", "backup", "visit_policy", "dirichlet_noise",
     "uniform_evaluator", "rollout_evaluator", "network_evaluator", "mcts_python", "BatchMCTS",
     "mcts_search", "PolicyValueNet", "alphazero_loss", "loss_terms", "self_play", "Trained",
-    "train", "policy_player", "mcts_player", "versus_perfect", "match", "HISTORY_DTYPE",
+    "train", "policy_player", "mcts_player", "versus_perfect", "match", "arena",
+    "HISTORY_DTYPE",
 ]
 
 
@@ -274,7 +275,7 @@ def mcts_python(game: _games.Game, state, *, n_simulations: int, c_puct: float =
     if rollout and rng is None:
         raise ValueError("rollouts need rng")
     root = _Node(game, state)
-    _expand(root, evaluate, rng if rollout else None, game)
+    _expand(root, evaluate, None, game)  # the root's prior; its value is not needed
     sqrt = math.sqrt
     for _ in range(n_simulations):
         node, path = root, []
@@ -644,7 +645,8 @@ def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
           dirichlet_epsilon: float = 0.25, hidden: int = 128, lr: float = 2e-3,
           c: float = 1e-4, batch_size: int = 256, steps_per_iteration: int | None = None,
           buffer_size: int = 20000, augment: bool = True, time_budget: float | None = None,
-          net: PolicyValueNet | None = None, threads: int | None = 1,
+          cpu_budget: float | None = None, net: PolicyValueNet | None = None,
+          threads: int | None = 1,
           progress: bool = False) -> Trained:
     r"""AlphaZero: alternate self-play and optimisation.
 
@@ -655,7 +657,8 @@ def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
     symmetric copies included) on
     minibatches of ``batch_size`` drawn uniformly from the buffer, minimising
     :func:`alphazero_loss` with weight ``c`` on :math:`\lVert\theta\rVert^2`. Stops after
-    ``n_iterations`` or once ``time_budget`` seconds have passed.
+    ``n_iterations`` or once ``time_budget`` seconds (wall clock) or ``cpu_budget`` seconds of
+    this process's CPU time have passed.
 
     ``game``: a :class:`~rl101.envs.games.Game` or its name. Randomness from ``rng`` only (the
     network's weights from a ``torch.Generator`` seeded from it). ``threads``: torch's threads
@@ -670,13 +673,13 @@ def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
 
 def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puct,
            temperature_moves, dirichlet_alpha, dirichlet_epsilon, hidden, lr, c, batch_size,
-           steps_per_iteration, buffer_size, augment, time_budget, net, progress):
+           steps_per_iteration, buffer_size, augment, time_budget, cpu_budget, net, progress):
     from tqdm.auto import tqdm
 
     game = _games.make_game(game)
     A = game.n_actions
     if temperature_moves is None:
-        temperature_moves = 2 if A == 9 else 8
+        temperature_moves = 9 if A == 9 else 10  # tic-tac-toe: the whole game at tau = 1
     gen = torch.Generator().manual_seed(int(rng.integers(2**63)))
     if net is None:
         net = PolicyValueNet(2 * game.rows * game.cols, A, hidden, generator=gen)
@@ -735,6 +738,8 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
         bar.update(1)
         if time_budget is not None and time.perf_counter() - t0 > time_budget:
             break
+        if cpu_budget is not None and time.process_time() - c0 > cpu_budget:
+            break
     bar.close()
     info = {"c_puct": c_puct, "n_simulations": n_simulations, "games": n_games,
             "positions": n_positions, "seconds": time.perf_counter() - t0,
@@ -779,6 +784,13 @@ def versus_perfect(player: Callable, game: _games.Game | None = None,
     game = _games.TicTacToe() if game is None else game
     rng = np.random.default_rng(0) if rng is None else rng
     out = {}
+    moves: dict = {}  # the player is deterministic: one call per position
+
+    def move(state):
+        if state not in moves:
+            moves[state] = player(game, state, rng)
+        return moves[state]
+
     for side in ("first", "second"):
         counts = [0, 0, 0]
 
@@ -789,7 +801,7 @@ def versus_perfect(player: Callable, game: _games.Game | None = None,
                 counts[0 if mine > 0 else (1 if mine == 0 else 2)] += 1
                 return
             if players_turn:
-                walk(game.play(state, player(game, state, rng)), False)
+                walk(game.play(state, move(state)), False)
             else:
                 for a in _games.perfect_moves(game, state):
                     walk(game.play(state, a), True)
@@ -811,3 +823,41 @@ def match(game: _games.Game, player: Callable, opponent: Callable, *, n_games: i
             r = -_games.play_match(game, opponent, player, rng)
         w, d, lo = w + (r > 0), d + (r == 0), lo + (r < 0)
     return int(w), int(d), int(lo)
+
+
+def arena(game: _games.Game, evaluate: Callable, opponent: Callable, *, n_games: int,
+          n_simulations: int, rng: np.random.Generator,
+          c_puct: float = 1.5) -> tuple[int, int, int]:
+    """``(wins, draws, losses)`` over ``n_games`` games against ``opponent`` (a player), moving
+    first in the even-numbered ones, all games played at once: our moves come from one
+    :class:`BatchMCTS` search over every game where it is our turn (no noise; the most visited
+    move), or with ``n_simulations = 0`` from the prior alone (the network's policy)."""
+    states = game.initial_batch(n_games)
+    ours_first = np.arange(n_games) % 2 == 0
+    live = np.ones(n_games, dtype=bool)
+    result = np.zeros(n_games)
+    mcts = BatchMCTS(game, evaluate, c_puct=c_puct)
+    ply = 0
+    while live.any():
+        ours = live & (ours_first == (ply % 2 == 0))
+        idx = np.flatnonzero(ours)
+        if len(idx):
+            legal = game.legal_batch(states[idx])
+            if n_simulations > 0:
+                N, _ = mcts.search(states[idx], n_simulations)
+                a = np.argmax(np.where(legal, N, -1), axis=1)
+            else:
+                p, _ = evaluate(states[idx])
+                a = np.argmax(np.where(legal, p, -1), axis=1)
+            states[idx] = game.play_batch(states[idx], a)
+        for i in np.flatnonzero(live & ~ours):
+            s = (int(states[i, 0]), int(states[i, 1]))
+            states[i] = game.play(s, opponent(game, s, rng))
+        ply += 1
+        done, v = game.terminal_batch(states)
+        fin = np.flatnonzero(live & done)
+        # v is for the player to move, who did not make the last move
+        last_ours = ours_first[fin] == ((ply - 1) % 2 == 0)
+        result[fin] = np.where(last_ours, -v[fin], v[fin])
+        live[fin] = False
+    return int((result > 0).sum()), int((result == 0).sum()), int((result < 0).sum())
