@@ -348,86 +348,88 @@ class BatchMCTS:
         done, _ = game.terminal_batch(roots)
         if done.any():
             raise ValueError(f"roots {np.flatnonzero(done).tolist()} are finished games")
-        N = np.zeros((B, M, A))
-        W = np.zeros((B, M, A))
-        P = np.zeros((B, M, A))
-        child = np.full((B, M, A), -1, dtype=np.int64)
-        states = np.zeros((B, M, 2), dtype=np.int64)
-        legal = np.zeros((B, M, A), dtype=bool)
-        terminal = np.zeros((B, M), dtype=bool)
-        tvalue = np.zeros((B, M))
-        states[:, 0] = roots
-        legal[:, 0] = game.legal_batch(roots)
+        # node k of tree b is row b * M + k of every array (one integer index per lookup)
+        N = np.zeros((B * M, A))
+        W = np.zeros((B * M, A))
+        P = np.zeros((B * M, A))
+        child = np.full((B * M, A), -1, dtype=np.int64)
+        states = np.zeros((B * M, 2), dtype=np.int64)
+        legal = np.zeros((B * M, A), dtype=bool)
+        terminal = np.zeros(B * M, dtype=bool)
+        tvalue = np.zeros(B * M)
+        root_rows = np.arange(B) * M
+        states[root_rows] = roots
+        legal[root_rows] = game.legal_batch(roots)
         prior, _ = self.evaluate(roots)
-        P[:, 0] = self._normalise(prior, legal[:, 0])
+        P[root_rows] = self._normalise(prior, legal[root_rows])
         if self.dirichlet_alpha is not None:
             if rng is None:
                 raise ValueError("Dirichlet noise needs rng")
-            P[:, 0] = dirichlet_noise(P[:, 0], legal[:, 0], self.dirichlet_alpha,
-                                      self.dirichlet_epsilon, rng)
-        n_nodes = np.ones(B, dtype=np.int64)
-        D = game.rows * game.cols + 1  # no path is longer than the number of cells
-        path_node = np.zeros((B, D), dtype=np.int64)
+            P[root_rows] = dirichlet_noise(P[root_rows], legal[root_rows],
+                                           self.dirichlet_alpha, self.dirichlet_epsilon, rng)
+        next_free = root_rows + 1          # the next free row of each tree
+        D = game.rows * game.cols + 1      # no path is longer than the number of cells
+        path_rows = np.zeros((B, D), dtype=np.int64)
         path_move = np.zeros((B, D), dtype=np.int64)
         levels = np.arange(D)
         all_b = np.arange(B)
         c = self.c_puct
         for _ in range(int(n_simulations)):
-            cur = np.zeros(B, dtype=np.int64)
+            cur = root_rows.copy()
             depth = np.zeros(B, dtype=np.int64)
             leaf = np.zeros(B, dtype=np.int64)
             is_new = np.zeros(B, dtype=bool)
             ia = all_b
             while len(ia):
-                nodes = cur[ia]
-                n, w, p, lg = N[ia, nodes], W[ia, nodes], P[ia, nodes], legal[ia, nodes]
+                rows = cur[ia]
+                n, w, p = N[rows], W[rows], P[rows]
                 total = n.sum(axis=1, keepdims=True)
-                q = np.where(n > 0, w / np.maximum(n, 1.0), 0.0)
+                q = w / np.maximum(n, 1.0)           # W = 0 where N = 0: Q = 0 there
                 score = q + c * p * np.sqrt(total) / (1.0 + n)
                 # a node never visited follows its prior (the rule of select_action)
                 score = np.where(total == 0, p, score)
-                a = np.argmax(np.where(lg, score, -np.inf), axis=1)
+                score[~legal[rows]] = -np.inf
+                a = score.argmax(axis=1)
                 d = depth[ia]
-                path_node[ia, d] = nodes
+                path_rows[ia, d] = rows
                 path_move[ia, d] = a
                 depth[ia] = d + 1
-                nxt = child[ia, nodes, a]
+                nxt = child[rows, a]
                 new = nxt < 0
-                if new.any():  # expand: a new node per tree that reached one
-                    nb, nn_ = ia[new], n_nodes[ia[new]]
-                    states[nb, nn_] = game.play_batch(states[nb, nodes[new]], a[new])
-                    child[nb, nodes[new], a[new]] = nn_
-                    n_nodes[nb] += 1
-                    leaf[nb], is_new[nb] = nn_, True
-                old_b, old_n = ia[~new], nxt[~new]
-                stop = terminal[old_b, old_n]
-                leaf[old_b[stop]] = old_n[stop]
-                cur[old_b[~stop]] = old_n[~stop]
+                if new.any():  # expand: a new node in every tree that reached one
+                    nb, fresh = ia[new], next_free[ia[new]]
+                    states[fresh] = game.play_batch(states[rows[new]], a[new])
+                    child[rows[new], a[new]] = fresh
+                    next_free[nb] += 1
+                    leaf[nb], is_new[nb] = fresh, True
+                old_b, old_r = ia[~new], nxt[~new]
+                stop = terminal[old_r]
+                leaf[old_b[stop]] = old_r[stop]
+                cur[old_b[~stop]] = old_r[~stop]
                 ia = old_b[~stop]
             # evaluate the new leaves with one call
-            value = tvalue[all_b, leaf].copy()
+            value = tvalue[leaf]
             nb = np.flatnonzero(is_new)
             if len(nb):
-                ls = states[nb, leaf[nb]]
-                dn, tv = game.terminal_batch(ls)
-                terminal[nb, leaf[nb]] = dn
-                tvalue[nb, leaf[nb]] = tv
-                value[nb] = tv
+                lr = leaf[nb]
+                dn, tv = game.terminal_batch(states[lr])
+                terminal[lr], tvalue[lr], value[nb] = dn, tv, tv
                 go = nb[~dn]
                 if len(go):
-                    gs = states[go, leaf[go]]
-                    lg = game.legal_batch(gs)
-                    legal[go, leaf[go]] = lg
-                    prior, v = self.evaluate(gs)
-                    P[go, leaf[go]] = self._normalise(prior, lg)
+                    gr = leaf[go]
+                    lg = game.legal_batch(states[gr])
+                    legal[gr] = lg
+                    prior, v = self.evaluate(states[gr])
+                    P[gr] = self._normalise(prior, lg)
                     value[go] = v
             # back up: the edge at level k gets (-1)^(depth - k) v (its mover's point of view)
             bb, kk = np.nonzero(levels[None, :] < depth[:, None])
-            sign = np.where((depth[bb] - kk) % 2 == 1, -1.0, 1.0)
-            N[bb, path_node[bb, kk], path_move[bb, kk]] += 1.0
-            W[bb, path_node[bb, kk], path_move[bb, kk]] += sign * value[bb]
-        Nr, Wr = N[:, 0], W[:, 0]
-        return Nr, np.where(Nr > 0, Wr / np.maximum(Nr, 1.0), 0.0)
+            sign = 1.0 - 2.0 * ((depth[bb] - kk) % 2)
+            er, em = path_rows[bb, kk], path_move[bb, kk]
+            N[er, em] += 1.0
+            W[er, em] += sign * value[bb]
+        Nr, Wr = N[root_rows], W[root_rows]
+        return Nr, Wr / np.maximum(Nr, 1.0)
 
     @staticmethod
     def _normalise(prior, legal):
