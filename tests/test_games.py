@@ -22,19 +22,7 @@ def _play(game, moves, state=None):
     return state
 
 
-def _random_positions(game, n, rng, min_stones=0, max_stones=None):
-    """Non-terminal positions reached by uniformly random play."""
-    out = []
-    max_stones = game.rows * game.cols - 1 if max_stones is None else max_stones
-    while len(out) < n:
-        s = game.initial()
-        target = int(rng.integers(min_stones, max_stones + 1))
-        while game.n_stones(s) < target and not game.is_terminal(s):
-            m = game.legal_moves(s)
-            s = game.play(s, m[rng.integers(len(m))])
-        if not game.is_terminal(s):
-            out.append(s)
-    return out
+_random_positions = games.random_positions
 
 
 # -- rules ------------------------------------------------------------------------------------

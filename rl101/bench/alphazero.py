@@ -87,16 +87,7 @@ def tictactoe(seed: int = 0, n_iterations: int = 40, cpu_minutes: float = 5.0) -
 
 def late_positions(n: int, rng: np.random.Generator, stones=(28, 34)) -> list:
     """Non-terminal Connect-4 positions after uniformly random play with ``stones`` stones."""
-    g = games.ConnectFour()
-    out = []
-    while len(out) < n:
-        s, target = g.initial(), int(rng.integers(stones[0], stones[1] + 1))
-        while g.n_stones(s) < target and not g.is_terminal(s):
-            m = g.legal_moves(s)
-            s = g.play(s, m[rng.integers(len(m))])
-        if not g.is_terminal(s):
-            out.append(s)
-    return out
+    return games.random_positions(games.ConnectFour(), n, rng, *stones)
 
 
 def solver_accuracy(trained: az.Trained, positions, n_simulations: int = 0) -> tuple[float, float]:
@@ -119,13 +110,15 @@ def solver_accuracy(trained: az.Trained, positions, n_simulations: int = 0) -> t
 
 
 def connect4(seed: int = 0, cpu_minutes: float = 10.0, n_games: int = 100,
-             n_simulations: int = 100) -> dict:
+             n_simulations: int = 100, wall_minutes: float | None = None,
+             n_positions: int = 200) -> dict:
     g = games.ConnectFour()
     rng = np.random.default_rng(seed)
     t0, c0 = time.perf_counter(), time.process_time()
     trained = az.train(g, rng=rng, n_iterations=10_000, games_per_iteration=64,
                        n_simulations=50, hidden=256, buffer_size=60_000,
-                       temperature_moves=10, cpu_budget=60 * cpu_minutes)
+                       temperature_moves=10, cpu_budget=60 * cpu_minutes,
+                       time_budget=None if wall_minutes is None else 60 * wall_minutes)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     ev = az.network_evaluator(trained.net, g)
     opp = games.MinimaxPlayer(2)
@@ -135,7 +128,7 @@ def connect4(seed: int = 0, cpu_minutes: float = 10.0, n_games: int = 100,
     out["search_vs_minimax2"] = az.arena(g, ev, opp, n_games=n_games,
                                          n_simulations=n_simulations,
                                          rng=np.random.default_rng(seed + 2))
-    pos = late_positions(200, np.random.default_rng(seed + 3))
+    pos = late_positions(n_positions, np.random.default_rng(seed + 3))
     out["solver_policy"] = solver_accuracy(trained, pos)
     out["solver_search"] = solver_accuracy(trained, pos, n_simulations)
     out["load"] = _load()
@@ -147,6 +140,10 @@ def main(argv=None) -> int:
     ap.add_argument("parts", nargs="*", default=["speed", "tictactoe", "connect4"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cpu-minutes", type=float, default=10.0)
+    ap.add_argument("--wall-minutes", type=float, default=None,
+                    help="also stop Connect-4 training after this wall-clock time")
+    ap.add_argument("--positions", type=int, default=200,
+                    help="late Connect-4 positions scored by the exact solver")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if "speed" in args.parts:
@@ -169,13 +166,14 @@ def main(argv=None) -> int:
             print(f"| {label} | {r[k]['first']} | {r[k]['second']} |")
         print(flush=True)
     if "connect4" in args.parts:
-        r = connect4(args.seed, args.cpu_minutes)
+        r = connect4(args.seed, args.cpu_minutes, wall_minutes=args.wall_minutes,
+                     n_positions=args.positions)
         h = r["trained"].history
         print(f"## AlphaZero, Connect-4 (seed {args.seed}): {len(h)} iterations, "
               f"{h['games'][-1]} games, {r['cpu']:.0f} CPU-s ({r['wall']:.0f} s wall, "
               f"{r['load']})\n")
-        print("| player | vs depth-2 minimax, 100 games (W/D/L) | optimal moves on 200 late "
-              "positions (exact solver) |")
+        print(f"| player | vs depth-2 minimax, 100 games (W/D/L) | optimal moves on "
+              f"{args.positions} late positions (exact solver) |")
         print("|---|---|---|")
         print(f"| network policy alone | {r['policy_vs_minimax2']} | "
               f"{r['solver_policy'][0]:.1%} |")

@@ -47,7 +47,8 @@ from gymnasium import spaces
 __all__ = [
     "Game", "TicTacToe", "ConnectFour", "make_game", "solve_tictactoe", "perfect_moves",
     "perfect_move", "solve_connect4", "connect4_move_values", "minimax_values", "minimax_move",
-    "RandomPlayer", "PerfectPlayer", "MinimaxPlayer", "play_match", "GameEnv", "GAME_ENV_IDS",
+    "RandomPlayer", "PerfectPlayer", "MinimaxPlayer", "play_match", "random_positions",
+    "GameEnv", "GAME_ENV_IDS",
 ]
 
 State = tuple  # (mine, theirs): two bitboards, the player to move first
@@ -553,6 +554,24 @@ def play_match(game: Game, first, second, rng: np.random.Generator,
             return v if turn == 0 else -v  # v is for the player to move
         state = game.play(state, players[turn](game, state, rng))
         turn = 1 - turn
+
+
+def random_positions(game: Game, n: int, rng: np.random.Generator, min_stones: int = 0,
+                     max_stones: int | None = None) -> list[State]:
+    """``n`` non-terminal positions reached by uniformly random play, each after a number of
+    stones drawn uniformly in ``[min_stones, max_stones]`` (a game that ends first is
+    discarded)."""
+    out = []
+    max_stones = game.rows * game.cols - 1 if max_stones is None else max_stones
+    while len(out) < n:
+        s = game.initial()
+        target = int(rng.integers(min_stones, max_stones + 1))
+        while game.n_stones(s) < target and not game.is_terminal(s):
+            m = game.legal_moves(s)
+            s = game.play(s, m[rng.integers(len(m))])
+        if not game.is_terminal(s):
+            out.append(s)
+    return out
 
 
 _C4 = ConnectFour()
