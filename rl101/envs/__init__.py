@@ -29,6 +29,7 @@ id                                    environment
 ``rl101/RandomWalk19-v0``             :func:`random_walk` ``(19)`` (Sutton & Barto 7.1)
 ``rl101/RandomWalk1000-v0``           :func:`~rl101.envs.approx.random_walk_1000`
                                       (Sutton & Barto 9.1)
+``rl101/ShortCorridor-v0``            :func:`short_corridor` (Sutton & Barto 13.1)
 ``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (first deck's maze,
                                       4-neighbour perception; not tabular: no ``P``)
 ====================================  =============================================
@@ -48,6 +49,7 @@ from __future__ import annotations
 import gymnasium
 
 from rl101.envs.classic import ROLL, STOP, Dice21Env, LittleMDPEnv, dice21, little_mdp
+from rl101.envs.corridor import CORRIDOR_FEATURES, ShortCorridorEnv, corridor_value, short_corridor
 from rl101.envs.gridworld import (
     ACTION_NAMES,
     ACTIONS,
@@ -88,6 +90,7 @@ from rl101.envs.walks import RandomWalkEnv, random_walk, random_walk_values
 
 __all__ = [
     "ACTIONS",
+    "CORRIDOR_FEATURES",
     "ACTION_NAMES",
     "ARROWS",
     "CLIFF",
@@ -119,6 +122,7 @@ __all__ = [
     "LittleMDPEnv",
     "PerceptualMazeEnv",
     "RandomWalkEnv",
+    "ShortCorridorEnv",
     "TabularEnv",
     "dice21",
     "grid_values_to_array",
@@ -128,9 +132,11 @@ __all__ = [
     "maze_layout",
     "maze_mdp",
     "maze_schedule",
+    "corridor_value",
     "policy_arrows",
     "random_walk",
     "random_walk_values",
+    "short_corridor",
     "transition_table",
 ]
 
@@ -166,6 +172,9 @@ ENV_IDS: dict[str, dict] = {
         "entry_point": "rl101.envs.walks:RandomWalkEnv", "kwargs": {"n": 19},
     },
     "rl101/RandomWalk1000-v0": {"entry_point": "rl101.envs.approx:RandomWalk1000Env"},
+    "rl101/ShortCorridor-v0": {
+        "entry_point": "rl101.envs.corridor:ShortCorridorEnv", "max_episode_steps": 1000,
+    },
 }
 
 #: Registered environments that are not tabular MDPs (no ``mdp``, no ``P`` table).
