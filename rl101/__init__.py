@@ -13,6 +13,8 @@ The library (flat, one module per algorithm family; it ships to students):
 * ``rl101.fa``: function approximation (features, tile coding, semi-gradient TD and SARSA, LSTD,
   approximate and fitted Q-iteration, Baird's counterexample and TDC);
 * ``rl101.dqn``: deep Q-networks (replay buffers, targets, the DQN loss, training; torch);
+* ``rl101.pg``: policy gradients (softmax policies, REINFORCE with and without a baseline, the
+  exact gradient of a finite MDP, policy search and the cross-entropy method; torch);
 * ``rl101.schedules``: step-size, exploration and temperature schedules;
 * ``rl101.plots``, ``rl101.widgets``: the chapters' figures and interactive explorers;
 * ``rl101.grading``: the helpers the exercise notebooks' tests are written with;

@@ -67,6 +67,7 @@ CHAPTERS: tuple[Chapter, ...] = (
     Chapter(7, "07-function-approximation", "Function approximation",
             ("rl101.fa", "rl101.envs")),
     Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",)),
+    Chapter(9, "09-policy-gradients", "Policy gradients", ("rl101.pg", "rl101.envs")),
 )
 
 #: pages of the table of contents that are not chapters
