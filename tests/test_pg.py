@@ -345,3 +345,14 @@ def test_nudge_search_and_cem_on_a_quadratic():
 def test_linear_policy_return_on_cartpole():
     assert pg.linear_policy_return(np.zeros(5), seeds=(0, 1)) < 30     # always left
     assert pg.linear_policy_return([0.0, 0.0, 1.0, 1.0, 0.0], seeds=(0,)) > 150
+
+
+def test_benchmark_module_smoke(capsys):
+    from rl101.bench import pg as bench_pg
+
+    r = bench_pg.run(0, 300, baseline=True, hidden=8)
+    assert r["episodes"] is None and r["steps"] is None     # 300 steps cannot solve CartPole
+    assert r["cpu"] > 0 and r["seconds"] > 0
+    bench_pg.main(["--seeds", "1", "--budget", "200", "--no-baseline-seeds", "1"])
+    out = capsys.readouterr().out
+    assert "REINFORCE on CartPole-v1" in out and "baseline" in out and "0/1" in out

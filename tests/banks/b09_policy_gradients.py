@@ -181,8 +181,8 @@ WRONG = [
      _corridor(update="theta = theta - alpha * delta * eligs[t]")),
     ("train_corridor", "global np.random for the actions",
      _corridor(act="1 if np.random.random() < pi[1] else 0")),
-    ("train_corridor", "the baseline moves away from the returns",
-     _corridor(w_update="w -= alpha_w * delta")),
+    ("train_corridor", "returns accumulated forwards (the past rewards)",
+     _corridor(returns="np.cumsum(rewards)")),
     # -- answer_entropy ---------------------------------------------------------------------
     ("answer_entropy", "raises the entropy (the deck's intent)", 'answer_entropy = "a"\n'),
     ("answer_entropy", "H independent of theta", 'answer_entropy = "c"\n'),
