@@ -5,6 +5,8 @@
     python -m rl101.bench.control    tabular control: Q-learning steps per second
     python -m rl101.bench.tiles      tile coding: features per second vs a tiles3-style
                                      Python coder; Mountain Car steps per episode
+    python -m rl101.bench.pg         REINFORCE on CartPole-v1, with and without a learned
+                                     baseline: episodes and steps to a 100-episode mean of 475
 
 Benchmarks are instructor/maintainer tools: they are not shipped in the student bundle and
 no library module imports them.
