@@ -36,6 +36,12 @@ parts:
       - file: book/08-dqn
         sections:
           - file: book/exercises/08-dqn
+  - caption: Policy gradients and actor-critic
+    numbered: true
+    chapters:
+      - file: book/10-actor-critic
+        sections:
+          - file: book/exercises/10-actor-critic
   - caption: For instructors
     chapters:
       - file: book/instructor-guide

@@ -13,6 +13,8 @@ The library (flat, one module per algorithm family; it ships to students):
 * ``rl101.fa``: function approximation (features, tile coding, semi-gradient TD and SARSA, LSTD,
   approximate and fitted Q-iteration, Baird's counterexample and TDC);
 * ``rl101.dqn``: deep Q-networks (replay buffers, targets, the DQN loss, training; torch);
+* ``rl101.ac``: actor-critic methods (TD errors, n-step returns, GAE, the actor-critic and PPO
+  losses, one-step actor-critic, A2C, PPO, SAC; torch);
 * ``rl101.schedules``: step-size, exploration and temperature schedules;
 * ``rl101.plots``, ``rl101.widgets``: the chapters' figures and interactive explorers;
 * ``rl101.grading``: the helpers the exercise notebooks' tests are written with;

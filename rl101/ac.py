@@ -24,7 +24,8 @@ the environment. ``reward[t]`` is :math:`r_t`, received after :math:`a_t`;
 the step returned** (for a step that ended an episode, the final observation, not the first
 one of the next episode); ``terminated[t]``: :math:`x_{t+1}` is terminal (no bootstrap);
 ``done[t]``: the episode ended at step ``t`` (terminated **or** truncated): sums of future
-rewards stop there. A truncated step (a time limit, CartPole's 500) bootstraps from
+rewards stop there (``done`` must be 1 wherever ``terminated`` is; it is not checked, so
+that a wrong mask can be computed on purpose). A truncated step (a time limit, CartPole's 500) bootstraps from
 ``next_value``; a terminated one does not.
 
 Conventions (the design notes' deep-RL rules): CPU, small networks, one torch thread while
@@ -126,8 +127,6 @@ def n_step_returns(reward, next_value, terminated, done, *, gamma: float,
     gamma = _checks.check_unit(gamma, "gamma")
     r, nv, term, dn = _rollout(reward, next_value, terminated, done,
                                names=("reward", "next_value", "terminated", "done"))
-    if np.any(term > dn):
-        raise ValueError("a terminated step must also be done (the episode ended there)")
     T = r.shape[0]
     n = T if n is None else _checks.check_positive_int(n, "n")
     G = np.zeros_like(r)
@@ -171,8 +170,6 @@ def gae(reward, value, next_value, terminated, done, *, gamma: float,
     (dn,) = _rollout(done, names=("done",))
     if dn.shape != delta.shape:
         raise ValueError(f"done has shape {dn.shape}; expected {delta.shape} like reward")
-    if np.any(np.asarray(terminated, dtype=float) > dn):
-        raise ValueError("a terminated step must also be done (the episode ended there)")
     gamma = float(gamma)
     adv = np.zeros_like(delta)
     running = np.zeros(delta.shape[1:])

@@ -67,6 +67,7 @@ CHAPTERS: tuple[Chapter, ...] = (
     Chapter(7, "07-function-approximation", "Function approximation",
             ("rl101.fa", "rl101.envs")),
     Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",)),
+    Chapter(10, "10-actor-critic", "Actor-critic methods", ("rl101.ac",)),
 )
 
 #: pages of the table of contents that are not chapters
