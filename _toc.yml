@@ -42,6 +42,9 @@ parts:
       - file: book/09-policy-gradients
         sections:
           - file: book/exercises/09-policy-gradients
+      - file: book/10-actor-critic
+        sections:
+          - file: book/exercises/10-actor-critic
   - caption: Games and search
     numbered: true
     chapters:

@@ -15,6 +15,8 @@ The library (flat, one module per algorithm family; it ships to students):
 * ``rl101.dqn``: deep Q-networks (replay buffers, targets, the DQN loss, training; torch);
 * ``rl101.pg``: policy gradients (softmax policies, REINFORCE with and without a baseline, the
   exact gradient of a finite MDP, policy search and the cross-entropy method; torch);
+* ``rl101.ac``: actor-critic methods (TD errors, n-step returns, GAE, the actor-critic and PPO
+  losses, one-step actor-critic, A2C, PPO, SAC; torch);
 * ``rl101.alphazero``: AlphaZero (PUCT search, the policy-value network and its loss, self-play;
   torch); its games and exact solvers are ``rl101.envs.games``;
 * ``rl101.schedules``: step-size, exploration and temperature schedules;

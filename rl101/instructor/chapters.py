@@ -68,6 +68,7 @@ CHAPTERS: tuple[Chapter, ...] = (
             ("rl101.fa", "rl101.envs")),
     Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",)),
     Chapter(9, "09-policy-gradients", "Policy gradients", ("rl101.pg", "rl101.envs")),
+    Chapter(10, "10-actor-critic", "Actor-critic methods", ("rl101.ac",)),
     Chapter(11, "11-alphazero", "AlphaZero", ("rl101.alphazero", "rl101.envs")),
 )
 
