@@ -47,13 +47,19 @@ from rl101.schedules import Schedule
 __all__ = [
     "HISTORY_DTYPE",
     "Learned",
+    "cumulative_regret",
+    "double_q_learning",
+    "double_q_update",
     "epsilon_greedy",
     "evaluate_policy",
     "expected_sarsa",
     "expected_sarsa_update",
+    "exploration_function",
     "greedy_action",
     "q_learning",
+    "q_learning_explore",
     "q_update",
+    "q_update_explore",
     "sarsa",
     "sarsa_update",
     "softmax_action",
@@ -513,3 +519,271 @@ def evaluate_policy(env, policy, *, n_episodes: int, rng: np.random.Generator,
                 break
         history[ep] = (G, n, terminated)
     return history
+
+
+# -------------------------------------------------------------------------------------------
+# Double Q-learning (maximization bias)
+# -------------------------------------------------------------------------------------------
+def double_q_update(Q1, Q2, s: int, a: int, r: float, s2: int, done: bool, *, alpha: float,
+                    gamma: float, update_first: bool) -> tuple[np.ndarray, np.ndarray]:
+    r"""One Double Q-learning update, returned as new tables ``(Q1, Q2)`` (inputs unchanged).
+
+    With ``update_first`` (probability 1/2 in the learner):
+
+    .. math:: Q_1(x, a) \leftarrow Q_1(x, a) + \alpha \left[r + \gamma\,
+              Q_2\!\left(x', \arg\max_{a'} Q_1(x', a')\right) - Q_1(x, a)\right]
+
+    otherwise the same with the roles of :math:`Q_1` and :math:`Q_2` exchanged. One table picks
+    the action, the other values it, so the noise that makes :math:`\max_{a'} Q(x', a')` an
+    over-estimate is not used twice. No bootstrap term when ``done``. The argmax takes the
+    lowest index among ties (a tie does not change the target's expectation only when the tied
+    entries of the other table agree; with random tie-breaking see :func:`double_q_learning`).
+    ``Q1``, ``Q2`` (S, A) -> (S, A), (S, A).
+
+    Sutton & Barto (2018), section 6.7, equation 6.10; van Hasselt (2010).
+    """
+    Q1, alpha, gamma = _check_update(Q1, s, a, alpha, gamma, "double_q_update")
+    Q2 = np.array(Q2, dtype=float)
+    if Q2.shape != Q1.shape:
+        raise ValueError(f"double_q_update needs Q1 and Q2 of the same shape; got {Q1.shape} "
+                         f"and {Q2.shape}")
+    learner, critic = (Q1, Q2) if update_first else (Q2, Q1)
+    target = float(r) if done else float(r) + gamma * critic[s2, int(learner[s2].argmax())]
+    learner[s, a] += alpha * (target - learner[s, a])
+    return Q1, Q2
+
+
+def _scheduled(sched, ep_value, t, counts, key):
+    """The value of a schedule for this step (per episode / step / visit)."""
+    if sched.per == "episode":
+        return ep_value
+    if sched.per == "step":
+        return sched(t)
+    k = counts[key]
+    counts[key] = k + 1
+    return sched(k)
+
+
+def double_q_learning(
+    env,
+    *,
+    n_episodes: int,
+    gamma: float,
+    alpha: float | Schedule,
+    epsilon: float | Schedule = 0.1,
+    rng: np.random.Generator,
+    Q0=None,
+    max_steps: int | None = None,
+    progress: bool = False,
+    callback: Callable[[int, np.ndarray], object] | None = None,
+) -> Learned:
+    r"""Tabular Double Q-learning (Sutton & Barto's boxed algorithm, section 6.7).
+
+    Two tables :math:`Q_1, Q_2`; the behaviour policy is epsilon-greedy on
+    :math:`Q_1 + Q_2`; after each step a fair coin chooses which table is updated by
+    :func:`double_q_update` (the other one evaluates the chosen table's greedy action, ties
+    broken at random). Returns ``Learned((Q1 + Q2) / 2, history)``.
+
+    Parameters as :func:`q_learning` (epsilon-greedy exploration only; ``Q0`` initialises
+    both tables; ``callback(episode, Q)`` gets the average table).
+
+    References
+    ----------
+    van Hasselt (2010), Double Q-learning; Sutton & Barto (2018), section 6.7 and figure 6.5
+    (the maximization-bias example, :func:`rl101.envs.maximization_bias`).
+    """
+    who = "double_q_learning"
+    rng, n_episodes, gamma, alpha_s, _, eps_s, cap, source = mf.control_setup(
+        who, env, n_episodes=n_episodes, gamma=gamma, alpha=alpha, epsilon=epsilon, rng=rng,
+        max_steps=max_steps, exploration="epsilon", temperature=1.0, callback=callback,
+        explorations=("epsilon",))
+    S, A = source.n_states, source.n_actions
+    Q1 = mf.initial_q(Q0, S, A).tolist()
+    Q2 = [row[:] for row in Q1]
+    draw = mf.uniform_stream(rng).__next__
+    choose = mf.make_chooser(A, "epsilon", draw)
+    n_sa: dict = {}
+    n_s: dict = {}
+    history = mf.new_history(n_episodes)
+    t = 0
+    for ep in mf.progress_iter(n_episodes, progress, who):
+        env_ep = source.env(ep)
+        step = env_ep.step
+        s = source.reset(env_ep, rng)
+        alpha_ep = alpha_s(ep) if alpha_s.per == "episode" else 0.0
+        eps_ep = eps_s(ep) if eps_s.per == "episode" else 0.0
+        G, n, terminated = 0.0, 0, False
+        while n < cap:
+            if eps_s.per == "visit":
+                n_s.setdefault(s, 0)
+            x = _scheduled(eps_s, eps_ep, t, n_s, s)
+            a = choose([q1 + q2 for q1, q2 in zip(Q1[s], Q2[s], strict=True)], x)
+            s2, r, terminated, truncated, _ = step(a)
+            G += r
+            n += 1
+            if alpha_s.per == "visit":
+                n_sa.setdefault((s, a), 0)
+            alpha_v = _scheduled(alpha_s, alpha_ep, t, n_sa, (s, a))
+            t += 1
+            learner, critic = (Q1, Q2) if draw() < 0.5 else (Q2, Q1)
+            if terminated:
+                target = r
+            else:
+                row = learner[s2]
+                m = max(row)
+                ties = [i for i, q in enumerate(row) if q == m]
+                best = ties[0] if len(ties) == 1 else ties[int(draw() * len(ties))]
+                target = r + gamma * critic[s2][best]
+            learner[s][a] += alpha_v * (target - learner[s][a])
+            if terminated or truncated:
+                break
+            s = s2
+        history[ep] = (G, n, terminated)
+        if callback is not None:
+            callback(ep, (np.array(Q1) + np.array(Q2)) / 2)
+    return Learned((np.array(Q1, dtype=float) + np.array(Q2, dtype=float)) / 2, history)
+
+
+# -------------------------------------------------------------------------------------------
+# exploration functions (the Lecture 13 deck) and regret
+# -------------------------------------------------------------------------------------------
+def exploration_function(u, n, *, k: float) -> np.ndarray:
+    r"""The exploration function of the Lecture 13 deck, an optimistic value:
+
+    .. math:: f(u, n) = u + \frac{k}{n + 1}
+
+    for a value estimate :math:`u` tried :math:`n` times. The deck writes :math:`k / n`; we add
+    one so that an action never tried (:math:`n = 0`) gets the finite bonus :math:`k` (the
+    deck's version gives it :math:`+\infty`, "try everything once"). ``u`` and ``n``
+    broadcast; ``k >= 0``.
+    """
+    k = ck.check_number(k, "k")
+    if k < 0:
+        raise ValueError(f"k must be >= 0; got {k}")
+    n = np.asarray(n, dtype=float)
+    if np.any(n < 0):
+        raise ValueError("the visit counts n must be >= 0")
+    return np.asarray(u, dtype=float) + k / (n + 1.0)
+
+
+def q_update_explore(Q, N, s: int, a: int, r: float, s2: int, done: bool, *, alpha: float,
+                     gamma: float, k: float) -> np.ndarray:
+    r"""One Q-learning update with the exploration function (the Lecture 13 deck's "modified
+    Q-update"), returned as a new table:
+
+    .. math:: Q(x, a) \leftarrow Q(x, a) + \alpha \left[r + \gamma \max_{a'}
+              f\!\left(Q(x', a'), N(x', a')\right) - Q(x, a)\right],
+              \qquad f(u, n) = u + \frac{k}{n + 1}
+
+    where :math:`N(x', a')` counts the earlier visits of the pair. The optimism of rarely
+    tried actions flows back to the states that lead to them. No bootstrap term when
+    ``done``. ``Q``, ``N`` (S, A) -> (S, A).
+    """
+    Q, alpha, gamma = _check_update(Q, s, a, alpha, gamma, "q_update_explore")
+    N = np.asarray(N, dtype=float)
+    if N.shape != Q.shape:
+        raise ValueError(f"q_update_explore needs N of Q's shape {Q.shape}; got {N.shape}")
+    if done:
+        target = float(r)
+    else:
+        target = float(r) + gamma * float(exploration_function(Q[s2], N[s2], k=k).max())
+    Q[s, a] += alpha * (target - Q[s, a])
+    return Q
+
+
+def q_learning_explore(
+    env,
+    *,
+    n_episodes: int,
+    gamma: float,
+    alpha: float | Schedule,
+    k: float,
+    rng: np.random.Generator,
+    epsilon: float | Schedule = 0.0,
+    Q0=None,
+    max_steps: int | None = None,
+    callback: Callable[[int, np.ndarray], object] | None = None,
+) -> Learned:
+    r"""Q-learning driven by an exploration function (the Lecture 13 deck).
+
+    The agent acts greedily on :math:`f(Q(x, \cdot), N(x, \cdot))` (epsilon-greedy on it when
+    ``epsilon > 0``), counts :math:`N(x, a)`, and updates with :func:`q_update_explore`.
+    Without random actions, it still tries every action: an untried action's optimistic
+    value :math:`u + k` beats a tried one until its count grows. ``Q`` itself is returned (the
+    bonus is not part of it).
+
+    Parameters as :func:`q_learning`, plus ``k >= 0``, the size of the bonus (0: plain greedy
+    Q-learning). Ties are broken at random.
+
+    References
+    ----------
+    The Lecture 13 deck (exploration functions, "modified Q-update"); Sutton & Barto (2018),
+    section 2.7 (upper-confidence-bound action selection, the same idea in bandits).
+    """
+    who = "q_learning_explore"
+    rng, n_episodes, gamma, alpha_s, _, eps_s, cap, source = mf.control_setup(
+        who, env, n_episodes=n_episodes, gamma=gamma, alpha=alpha, epsilon=epsilon, rng=rng,
+        max_steps=max_steps, exploration="epsilon", temperature=1.0, callback=callback,
+        explorations=("epsilon",))
+    k = ck.check_number(k, "k")
+    if k < 0:
+        raise ValueError(f"{who}: k must be >= 0; got {k}")
+    S, A = source.n_states, source.n_actions
+    Q = mf.initial_q(Q0, S, A).tolist()
+    N = [[0] * A for _ in range(S)]
+    draw = mf.uniform_stream(rng).__next__
+    choose = mf.make_chooser(A, "epsilon", draw)
+    n_s: dict = {}
+    n_sa: dict = {}
+    history = mf.new_history(n_episodes)
+    t = 0
+
+    def optimistic(x: int) -> list[float]:
+        return [q + k / (c + 1.0) for q, c in zip(Q[x], N[x], strict=True)]
+
+    for ep in range(n_episodes):
+        env_ep = source.env(ep)
+        step = env_ep.step
+        s = source.reset(env_ep, rng)
+        alpha_ep = alpha_s(ep) if alpha_s.per == "episode" else 0.0
+        eps_ep = eps_s(ep) if eps_s.per == "episode" else 0.0
+        G, n, terminated = 0.0, 0, False
+        while n < cap:
+            if eps_s.per == "visit":
+                n_s.setdefault(s, 0)
+            a = choose(optimistic(s), _scheduled(eps_s, eps_ep, t, n_s, s))
+            s2, r, terminated, truncated, _ = step(a)
+            G += r
+            n += 1
+            if alpha_s.per == "visit":
+                n_sa.setdefault((s, a), 0)
+            alpha_v = _scheduled(alpha_s, alpha_ep, t, n_sa, (s, a))
+            t += 1
+            target = r if terminated else r + gamma * max(optimistic(s2))
+            Q[s][a] += alpha_v * (target - Q[s][a])
+            N[s][a] += 1
+            if terminated or truncated:
+                break
+            s = s2
+        history[ep] = (G, n, terminated)
+        if callback is not None:
+            callback(ep, np.array(Q, dtype=float))
+    return Learned(np.array(Q, dtype=float), history)
+
+
+def cumulative_regret(history, optimum: float) -> np.ndarray:
+    r"""The regret of a learner after each episode,
+
+    .. math:: \mathrm{Regret}(K) = \sum_{k=1}^{K} \left(\zeta^* - \zeta_k\right),
+
+    the return the optimal policy would have collected (``optimum``, e.g. :math:`V^*(x_0)`)
+    minus what the learner collected while learning: the "online loss" of learning by acting.
+    ``history`` is a learner's history (uses ``history["return"]``) or an array of returns
+    (n_episodes,); returns (n_episodes,).
+    """
+    h = np.asarray(history)
+    returns = h["return"] if h.dtype.names else h.astype(float)
+    if returns.ndim != 1:
+        raise ValueError(f"cumulative_regret needs one return per episode; got {returns.shape}")
+    optimum = ck.check_number(optimum, "optimum")
+    return np.cumsum(optimum - returns)

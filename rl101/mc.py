@@ -12,6 +12,10 @@ Sampling is vectorised: all rollouts advance together, one numpy step per time s
 state of a state-action pair is drawn by inverse CDF on the nonzero entries of the
 ``(S * A, S)`` transition matrix, so dense and sparse MDPs share one code path.
 
+Learning from interaction with an environment (chapter 4): :func:`constant_alpha_mc`
+(Sutton & Barto's equation 6.1) and :func:`mc_control` (Monte Carlo control with or without
+exploring starts, sections 5.3-5.4), which returns :class:`rl101.control.Learned`.
+
 Randomness comes only from the ``rng`` argument (a ``numpy.random.Generator``): the same seed
 gives the same output.
 
@@ -29,13 +33,16 @@ from scipy.signal import lfilter
 from rl101 import _checks as ck
 from rl101._records import Episode
 from rl101.dp import non_terminating_states
+from rl101.envs.tabular import TabularEnv
 from rl101.mdp import MDP, as_policy_matrix
 
 __all__ = [
     "Episode",
+    "constant_alpha_mc",
     "discounted_returns",
     "every_visit_mc",
     "first_visit_mc",
+    "mc_control",
     "mc_policy_evaluation",
     "sample_episodes",
 ]
@@ -418,3 +425,243 @@ def every_visit_mc(
     Reference: Sutton & Barto (2018), section 5.1; Singh & Sutton (1996).
     """
     return _mc_from_episodes(episodes, n_states, gamma, default, first_visit=False)
+
+
+# -------------------------------------------------------------------------------------------
+# learning from interaction: constant-alpha MC and Monte Carlo control (environments)
+# -------------------------------------------------------------------------------------------
+def _episode_returns(rewards: list[float], gamma: float) -> list[float]:
+    """:math:`G_t = r_t + \\gamma G_{t+1}`, backwards, for a list of rewards."""
+    G, out = 0.0, [0.0] * len(rewards)
+    for t in range(len(rewards) - 1, -1, -1):
+        G = rewards[t] + gamma * G
+        out[t] = G
+    return out
+
+
+def _first_visits(keys: list) -> list[bool]:
+    """Whether each entry of ``keys`` is its first occurrence."""
+    seen: set = set()
+    first = []
+    for k in keys:
+        first.append(k not in seen)
+        seen.add(k)
+    return first
+
+
+def constant_alpha_mc(
+    env,
+    policy,
+    *,
+    n_episodes: int,
+    gamma: float,
+    alpha: float,
+    rng: np.random.Generator,
+    V0=None,
+    first_visit: bool = False,
+    max_steps: int | None = None,
+    callback=None,
+) -> np.ndarray:
+    r"""Constant-:math:`\alpha` Monte Carlo evaluation of a fixed policy (every-visit by
+    default).
+
+    At the end of each episode, for every step :math:`t` (or only the first visit of each
+    state with ``first_visit=True``), in time order:
+
+    .. math:: V(x_t) \leftarrow V(x_t) + \alpha \left[\zeta_t - V(x_t)\right], \qquad
+              \zeta_t = r_t + \gamma r_{t+1} + \gamma^2 r_{t+2} + \cdots
+
+    (Sutton & Barto write :math:`G_t` for the return :math:`\zeta_t`). It waits for the end of
+    the episode; a truncated episode (``max_steps``, time limit) gives truncated returns.
+
+    Parameters and return value as :func:`rl101.td.td0` (``alpha`` a number in [0, 1]);
+    ``callback(episode, V)`` gets a copy of ``V`` (S,) after each episode.
+
+    Reference: Sutton & Barto (2018), equation 6.1 and example 6.2.
+    """
+    from rl101 import _modelfree as mf
+
+    rng = ck.check_rng(rng, "constant_alpha_mc")
+    n_episodes = ck.check_positive_int(n_episodes, "n_episodes", "constant_alpha_mc")
+    gamma = ck.check_gamma(gamma, "constant_alpha_mc")
+    alpha = ck.check_unit(alpha, "alpha")
+    cap = mf.check_max_steps(max_steps)
+    ck.check_callable(callback, "callback", "constant_alpha_mc")
+    source = mf.EnvSource(env, "constant_alpha_mc")
+    S, A = source.n_states, source.n_actions
+    V = mf.initial_v(V0, S).tolist()
+    draw = mf.uniform_stream(rng).__next__
+    act = mf.policy_sampler(policy, S, A, draw, rng, "constant_alpha_mc")
+    for ep in range(n_episodes):
+        env_ep = source.env(ep)
+        step = env_ep.step
+        s = source.reset(env_ep, rng)
+        states, rewards = [], []
+        while len(rewards) < cap:
+            s2, r, terminated, truncated, _ = step(act(s))
+            states.append(s)
+            rewards.append(float(r))
+            if terminated or truncated:
+                break
+            s = s2
+        returns = _episode_returns(rewards, gamma)
+        use = _first_visits(states) if first_visit else [True] * len(states)
+        for x, G, u in zip(states, returns, use, strict=True):
+            if u:
+                V[x] += alpha * (G - V[x])
+        if callback is not None:
+            callback(ep, np.array(V, dtype=float))
+    return np.array(V, dtype=float)
+
+
+def mc_control(
+    env,
+    *,
+    n_episodes: int,
+    gamma: float,
+    epsilon=0.1,
+    rng: np.random.Generator,
+    exploring_starts: bool = False,
+    first_visit: bool = True,
+    alpha: float | None = None,
+    Q0=None,
+    max_steps: int | None = None,
+    callback=None,
+):
+    r"""Monte Carlo control: generalized policy iteration with returns of whole episodes.
+
+    Each episode follows the epsilon-greedy policy of the current ``Q`` (greedy ties broken at
+    random); at its end, for each step :math:`t` (the first visit of each pair
+    :math:`(x_t, a_t)` with ``first_visit=True``),
+
+    .. math:: N(x_t, a_t) \leftarrow N(x_t, a_t) + 1, \qquad
+              Q(x_t, a_t) \leftarrow Q(x_t, a_t) + \frac{1}{N(x_t, a_t)}
+              \left[\zeta_t - Q(x_t, a_t)\right]
+
+    (the sample average of the returns; a constant step ``alpha`` instead when given), and the
+    next episode acts on the improved ``Q``: evaluation and improvement alternate episode by
+    episode.
+
+    * ``exploring_starts=True`` (Sutton & Barto's *Monte Carlo ES*, section 5.3; the Aguzzi
+      deck's "with exploring starts"): each episode starts from a pair :math:`(x_0, a_0)`
+      drawn uniformly among the non-terminal states and all actions, then follows the policy;
+      usually with ``epsilon=0`` (a greedy policy). It needs an environment that can be put
+      in any state: one of rl101's tabular envs (``env.unwrapped`` a
+      :class:`~rl101.envs.TabularEnv`).
+    * without exploring starts (section 5.4), exploration comes from ``epsilon > 0``: the
+      policy is epsilon-soft, and epsilon-greedy improvement is an improvement among
+      epsilon-soft policies (the epsilon-greedy policy-improvement theorem). With ``epsilon``
+      a schedule decaying to 0 (e.g. :math:`1/k`, GLIE) it converges to :math:`Q^*`.
+
+    A policy that never reaches a terminal state (a greedy agent pushing against a wall) runs
+    until ``max_steps`` or the environment's time limit: the episode is truncated and its
+    returns are those of the steps taken (biased); Monte Carlo control cannot improve the
+    policy before the episode ends, which is why TD control is preferred on such tasks
+    (Sutton & Barto, example 6.5).
+
+    Parameters
+    ----------
+    env : gymnasium.Env or callable
+        Discrete observation and action spaces (or a callable ``episode -> env``).
+    n_episodes : int
+    gamma : float
+        Discount in [0, 1].
+    epsilon : float or Schedule
+        Exploration of the behaviour policy (a schedule of the episode, step or visit count,
+        :mod:`rl101.schedules`).
+    rng : numpy.random.Generator
+        The only source of randomness.
+    exploring_starts : bool
+        Draw the first state-action pair of each episode uniformly.
+    first_visit : bool
+        First-visit (default) or every-visit averaging.
+    alpha : float, optional
+        Constant step size instead of the sample average.
+    Q0 : float or ndarray (S, A), optional
+        Initial values (default 0).
+    max_steps : int, optional
+        Cut-off of an episode (default: the env's time limit; safety net 100 000).
+    callback : callable, optional
+        ``callback(episode, Q)`` after each episode, with a copy of ``Q`` (S, A).
+
+    Returns
+    -------
+    rl101.control.Learned
+        ``Q`` (S, A) and ``history`` (n_episodes,) with ``return``, ``length``,
+        ``terminated``.
+
+    References
+    ----------
+    Sutton & Barto (2018), sections 5.3 (Monte Carlo ES) and 5.4 (on-policy first-visit MC
+    control for epsilon-soft policies); Singh, Jaakkola, Littman & Szepesvari (2000), GLIE;
+    the Aguzzi deck (Monte Carlo with and without exploring starts).
+    """
+    from rl101 import _modelfree as mf
+    from rl101.control import Learned
+
+    who = "mc_control"
+    rng = ck.check_rng(rng, who)
+    n_episodes = ck.check_positive_int(n_episodes, "n_episodes", who)
+    gamma = ck.check_gamma(gamma, who)
+    eps_s = mf.epsilon_schedule(epsilon)
+    if alpha is not None:
+        alpha = ck.check_unit(alpha, "alpha")
+    cap = mf.check_max_steps(max_steps)
+    ck.check_callable(callback, "callback", who)
+    source = mf.EnvSource(env, who)
+    S, A = source.n_states, source.n_actions
+    Q = mf.initial_q(Q0, S, A).tolist()
+    N = [[0] * A for _ in range(S)]
+    n_s = [0] * S
+    draw = mf.uniform_stream(rng).__next__
+    choose = mf.make_chooser(A, "epsilon", draw)
+    history = mf.new_history(n_episodes)
+    t_all = 0
+    for ep in range(n_episodes):
+        env_ep = source.env(ep)
+        step = env_ep.step
+        s = source.reset(env_ep, rng)
+        a0 = None
+        if exploring_starts:
+            base = env_ep.unwrapped
+            if not isinstance(base, TabularEnv):
+                raise TypeError(
+                    f"{who}: exploring_starts=True needs an environment that can be put in "
+                    f"any state (rl101's TabularEnv); got {type(base).__name__}")
+            live = np.flatnonzero(~base.mdp.terminal)
+            s = int(live[int(draw() * len(live))])
+            base.s = s
+            a0 = int(draw() * A)
+        eps_ep = eps_s(ep) if eps_s.per == "episode" else 0.0
+        pairs, rewards = [], []
+        terminated = False
+        while len(rewards) < cap:
+            if a0 is not None:
+                a, a0 = a0, None
+            else:
+                if eps_s.per == "episode":
+                    x = eps_ep
+                elif eps_s.per == "step":
+                    x = eps_s(t_all)
+                else:
+                    x = eps_s(n_s[s])
+                    n_s[s] += 1
+                a = choose(Q[s], x)
+            s2, r, terminated, truncated, _ = step(a)
+            pairs.append((s, a))
+            rewards.append(float(r))
+            t_all += 1
+            if terminated or truncated:
+                break
+            s = s2
+        returns = _episode_returns(rewards, gamma)
+        use = _first_visits(pairs) if first_visit else [True] * len(pairs)
+        for (x, a), G, u in zip(pairs, returns, use, strict=True):
+            if u:
+                N[x][a] += 1
+                step_size = alpha if alpha is not None else 1.0 / N[x][a]
+                Q[x][a] += step_size * (G - Q[x][a])
+        history[ep] = (sum(rewards), len(rewards), terminated)
+        if callback is not None:
+            callback(ep, np.array(Q, dtype=float))
+    return Learned(np.array(Q, dtype=float), history)

@@ -29,6 +29,8 @@ id                                    environment
 ``rl101/RandomWalk19-v0``             :func:`random_walk` ``(19)`` (Sutton & Barto 7.1)
 ``rl101/RandomWalk1000-v0``           :func:`~rl101.envs.approx.random_walk_1000`
                                       (Sutton & Barto 9.1)
+``rl101/WindyGridworld-v0``          :func:`windy_gridworld` (Sutton & Barto 6.5)
+``rl101/MaximizationBias-v0``         :func:`maximization_bias` (Sutton & Barto 6.7)
 ``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (first deck's maze,
                                       4-neighbour perception; not tabular: no ``P``)
 ====================================  =============================================
@@ -85,6 +87,13 @@ from rl101.envs.maze import (
 )
 from rl101.envs.tabular import TabularEnv, make_env, transition_table
 from rl101.envs.walks import RandomWalkEnv, random_walk, random_walk_values
+from rl101.envs.windy import (
+    WINDY_WIND,
+    MaximizationBiasEnv,
+    WindyGridworldEnv,
+    maximization_bias,
+    windy_gridworld,
+)
 
 __all__ = [
     "ACTIONS",
@@ -111,20 +120,24 @@ __all__ = [
     "UP",
     "WALL",
     "WEST",
+    "WINDY_WIND",
     "Dice21Env",
     "EnvSchedule",
     "GridMDP",
     "GridPreset",
     "GridWorldEnv",
     "LittleMDPEnv",
+    "MaximizationBiasEnv",
     "PerceptualMazeEnv",
     "RandomWalkEnv",
     "TabularEnv",
+    "WindyGridworldEnv",
     "dice21",
     "grid_values_to_array",
     "gridworld",
     "little_mdp",
     "make_env",
+    "maximization_bias",
     "maze_layout",
     "maze_mdp",
     "maze_schedule",
@@ -132,6 +145,7 @@ __all__ = [
     "random_walk",
     "random_walk_values",
     "transition_table",
+    "windy_gridworld",
 ]
 
 _GRID = "rl101.envs.gridworld:GridWorldEnv"
@@ -166,6 +180,10 @@ ENV_IDS: dict[str, dict] = {
         "entry_point": "rl101.envs.walks:RandomWalkEnv", "kwargs": {"n": 19},
     },
     "rl101/RandomWalk1000-v0": {"entry_point": "rl101.envs.approx:RandomWalk1000Env"},
+    "rl101/WindyGridworld-v0": {
+        "entry_point": "rl101.envs.windy:WindyGridworldEnv", "max_episode_steps": 10_000,
+    },
+    "rl101/MaximizationBias-v0": {"entry_point": "rl101.envs.windy:MaximizationBiasEnv"},
 }
 
 #: Registered environments that are not tabular MDPs (no ``mdp``, no ``P`` table).
