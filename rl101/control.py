@@ -10,7 +10,7 @@ Common conventions (see :func:`q_learning` for the full parameter list):
 
 * **Exploration.** Epsilon-greedy (``exploration="epsilon"``): with probability
   :math:`\epsilon` a uniformly random action, otherwise a greedy one; or softmax
-  (``exploration="softmax"``, first deck): :math:`\pi(a \mid s) \propto e^{Q(s, a) / \tau}`.
+  (``exploration="softmax"``, the SCOOL deck): :math:`\pi(a \mid s) \propto e^{Q(s, a) / \tau}`.
   Greedy ties are broken uniformly at random with the run's ``rng`` (so an all-zero initial
   ``Q`` gives a random walk, not "always North").
 * **Schedules.** ``alpha``, ``epsilon`` and ``temperature`` are numbers or schedules of the
@@ -28,7 +28,7 @@ are pure functions (they return a new table) for the worked examples and the exe
 
 References: Sutton & Barto (2018), sections 6.4-6.6 (SARSA, Q-learning, expected SARSA; the
 cliff, example 6.6), 2.3 (epsilon-greedy) and 13.2 (softmax); Watkins (1989); Rummery &
-Niranjan (1994); van Seijen et al. (2009); the first deck (Q-learning, softmax and
+Niranjan (1994); van Seijen et al. (2009); the SCOOL deck (Q-learning, softmax and
 epsilon-greedy exploration, the maze), the fourth (Q-learning and SARSA, decay schedules) and
 the fifth (the gridworld worked example).
 """
@@ -125,7 +125,7 @@ def epsilon_greedy(Q_row, epsilon: float, rng: np.random.Generator) -> int:
               + (1 - \epsilon)\, \frac{[a \in \arg\max_b Q(s, b)]}{|\arg\max_b Q(s, b)|}
 
     With probability ``epsilon`` a uniformly random action (possibly the greedy one, as in the
-    fifth deck: "if n <= epsilon, choose random action"), otherwise a greedy action, ties
+    topic notes: "if n <= epsilon, choose random action"), otherwise a greedy action, ties
     broken uniformly at random. ``Q_row`` (A,); returns an int.
 
     Sutton & Barto (2018), section 2.3.
@@ -148,7 +148,7 @@ def softmax_probabilities(Q_row, temperature: float) -> np.ndarray:
 
 
 def softmax_action(Q_row, temperature: float, rng: np.random.Generator) -> int:
-    r"""An action drawn from the softmax policy, first deck:
+    r"""An action drawn from the softmax policy, the SCOOL deck:
 
     .. math:: p(a) = \frac{e^{Q(x, a) / \tau}}{\sum_b e^{Q(x, b) / \tau}}
 
@@ -184,7 +184,7 @@ def q_update(Q, s: int, a: int, r: float, s2: int, done: bool, *, alpha: float,
               - Q(s, a)\right]
 
     with the bracket's :math:`\gamma \max` term dropped when ``done`` (``s2`` terminal).
-    ``Q`` (S, A) -> (S, A). Fifth deck's worked example: :math:`Q((5,5), N) = 8.25`,
+    ``Q`` (S, A) -> (S, A). The topic notes' worked example: :math:`Q((5,5), N) = 8.25`,
     :math:`r = -1`, :math:`\max_{a'} Q((5,6), a') = 10`, :math:`\alpha = 0.1`,
     :math:`\gamma = 1` give :math:`8.25 + 0.1\,(-1 + 10 - 8.25) = 8.325`.
 
@@ -309,8 +309,8 @@ def q_learning(
 
     References
     ----------
-    Watkins (1989); Sutton & Barto (2018), section 6.5; first deck (Q-learning, softmax /
-    epsilon exploration), fourth deck (the full algorithm).
+    Watkins (1989); Sutton & Barto (2018), section 6.5; the SCOOL deck (Q-learning, softmax /
+    epsilon exploration), the Aguzzi deck (the full algorithm).
     """
     return _td_control(_QL, "q_learning", env, n_episodes=n_episodes, gamma=gamma, alpha=alpha,
                        epsilon=epsilon, rng=rng, Q0=Q0, max_steps=max_steps,
@@ -348,7 +348,7 @@ def sarsa(
 
     References
     ----------
-    Rummery & Niranjan (1994); Sutton & Barto (2018), section 6.4; fourth deck (SARSA,
+    Rummery & Niranjan (1994); Sutton & Barto (2018), section 6.4; the Aguzzi deck (SARSA,
     on-policy).
     """
     return _td_control(_SARSA, "sarsa", env, n_episodes=n_episodes, gamma=gamma, alpha=alpha,

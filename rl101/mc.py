@@ -2,7 +2,7 @@ r"""Monte Carlo policy evaluation: averages of sampled returns.
 
 Two settings, as in the lectures:
 
-* **with a simulator** (first deck): :func:`mc_policy_evaluation` runs ``n_episodes``
+* **with a simulator** (the SCOOL deck): :func:`mc_policy_evaluation` runs ``n_episodes``
   rollouts of the policy from every start state and averages their discounted returns;
 * **from recorded episodes** (Sutton & Barto, section 5.1): :func:`first_visit_mc` and
   :func:`every_visit_mc` average, for each state, the returns that follow its visits in a batch
@@ -20,7 +20,7 @@ Randomness comes only from the ``rng`` argument (a ``numpy.random.Generator``): 
 gives the same output.
 
 Reference: Sutton & Barto (2018), sections 5.1-5.2; Bertsekas & Tsitsiklis (1996), section 5.2;
-the first lecture deck (Monte Carlo estimation of a policy's value).
+the SCOOL deck (Monte Carlo estimation of a policy's value).
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def _state_indices(mdp: MDP, states) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------------------------
-# rollout estimator (first deck)
+# rollout estimator (the SCOOL deck)
 # -------------------------------------------------------------------------------------------
 def mc_policy_evaluation(
     mdp: MDP,
@@ -177,7 +177,7 @@ def mc_policy_evaluation(
     se : ndarray (S,), only with ``return_std=True``
         Standard errors, with the same conventions (0 on terminal states).
 
-    Reference: the first lecture deck; Sutton & Barto (2018), section 5.1.
+    Reference: the SCOOL deck; Sutton & Barto (2018), section 5.1.
     """
     ck.check_mdp(mdp, "mc_policy_evaluation")
     n = ck.check_positive_int(n_episodes, "n_episodes")

@@ -24,9 +24,9 @@ softmax temperature :math:`\tau`: small callables of a counter.
   it returns is checked).
 
 The decks' formulas are here as :func:`constant`, :func:`linear_decay`,
-:func:`exponential_decay` (fourth deck, "Q-learning -- practical tips") and
-:func:`inverse_count` (:math:`\alpha = 1 / (1 + n(s, a))`, first and fifth decks). A learner
-validates the whole range of a schedule before it starts (``alpha`` and ``epsilon`` in
+:func:`exponential_decay` (the Aguzzi deck, "Q-learning -- practical tips") and
+:func:`inverse_count` (:math:`\alpha = 1 / (1 + n(s, a))`, the SCOOL deck, the topic notes).
+A learner validates the whole range of a schedule before it starts (``alpha`` and ``epsilon`` in
 :math:`[0, 1]`, ``temperature`` positive), so a bad schedule fails at once with a
 ``ValueError``, not after an hour of training.
 
@@ -40,7 +40,7 @@ Examples
 (1.0, 0.25)
 >>> decay = exponential_decay(1.0, 0.01, 0.001, per="step")
 
-References: the fourth deck (G. Aguzzi), "epsilon-decay" and learning-rate decay; the first deck
+References: the Aguzzi deck (G. Aguzzi), "epsilon-decay" and learning-rate decay; the SCOOL deck
 (P. Preux), :math:`\alpha(x, a) = 1 / (n(x, a) + 1)` and the Robbins-Monro conditions; Sutton &
 Barto (2018), section 2.5 (equation 2.7) and section 6.4 (SARSA converges when the policy is
 greedy in the limit with infinite exploration, GLIE); Robbins & Monro (1951); Singh, Jaakkola,
@@ -119,7 +119,7 @@ class Constant(Schedule):
 
 @dataclass(frozen=True)
 class LinearDecay(Schedule):
-    r"""The fourth deck's linear decay, :math:`v_t = \max(v_{min}, v_{max} - t / d)`.
+    r"""The Aguzzi deck's linear decay, :math:`v_t = \max(v_{min}, v_{max} - t / d)`.
 
     ``start`` is :math:`v_{max}`, ``end`` is :math:`v_{min}`, ``decay`` is :math:`d` (the deck's
     :math:`\epsilon_{decay}`): the value drops by ``1 / decay`` per unit of ``t`` and reaches
@@ -151,7 +151,7 @@ class LinearDecay(Schedule):
 
 @dataclass(frozen=True)
 class ExponentialDecay(Schedule):
-    r"""The fourth deck's exponential decay,
+    r"""The Aguzzi deck's exponential decay,
     :math:`v_t = v_{min} + (v_{max} - v_{min})\, e^{-\lambda t}`.
 
     ``start`` is :math:`v_{max}` (the value at ``t = 0``), ``end`` is :math:`v_{min}` (the
@@ -230,7 +230,7 @@ def linear_decay(
     start: float, end: float, decay: float | None = None, *, n: int | None = None,
     per: str = "episode",
 ) -> LinearDecay:
-    r"""Linear decay, exactly as the fourth deck writes it:
+    r"""Linear decay, exactly as the Aguzzi deck writes it:
 
     .. math:: \epsilon_t = \max\left(\epsilon_{min},\ \epsilon_{max} - \frac{t}{\epsilon_{decay}}
               \right)
@@ -243,7 +243,7 @@ def linear_decay(
     :math:`\epsilon_{decay} = n / (\epsilon_{max} - \epsilon_{min})`. Give exactly one of
     ``decay`` and ``n``.
 
-    Reference: fourth deck, "Q-learning -- practical tips" (epsilon-decay, learning rate).
+    Reference: the Aguzzi deck, "Q-learning -- practical tips" (epsilon-decay, learning rate).
     """
     if (decay is None) == (n is None):
         raise ValueError("give exactly one of decay (the deck's epsilon_decay) and n")
@@ -264,14 +264,14 @@ def linear_decay(
 
 def exponential_decay(start: float, end: float, rate: float, *, per: str = "episode"
                       ) -> ExponentialDecay:
-    r"""Exponential decay, exactly as the fourth deck writes it:
+    r"""Exponential decay, exactly as the Aguzzi deck writes it:
 
     .. math:: \epsilon_t = \epsilon_{min} + (\epsilon_{max} - \epsilon_{min})\, e^{-\lambda t}
 
     with ``start`` :math:`= \epsilon_{max}`, ``end`` :math:`= \epsilon_{min}`, ``rate``
     :math:`= \lambda`.
 
-    Reference: fourth deck, "Q-learning -- practical tips" (epsilon-decay).
+    Reference: the Aguzzi deck, "Q-learning -- practical tips" (epsilon-decay).
     """
     return ExponentialDecay(start, end, rate, per)
 
@@ -280,8 +280,9 @@ def inverse_count(power: float = 1.0, *, per: str = "visit") -> InverseCount:
     r"""The visit-count step size :math:`\alpha(s, a) = 1 / (1 + n(s, a))` (``power = 1``).
 
     ``n(s, a)`` counts the earlier updates of the pair, so the first update uses
-    :math:`\alpha = 1`. First deck: :math:`\alpha(x, a) \equiv 1/(n(x, a) + 1)`; fifth deck
-    (worked example): :math:`\alpha = 1/(1 + \text{visits}(s, a))`. See :class:`InverseCount`.
+    :math:`\alpha = 1`. The SCOOL deck: :math:`\alpha(x, a) \equiv 1/(n(x, a) + 1)`;
+    the topic notes (worked example): :math:`\alpha = 1/(1 + \text{visits}(s, a))`.
+    See :class:`InverseCount`.
     """
     return InverseCount(power, per)
 

@@ -3,7 +3,7 @@ episodes, and the sample-based policy evaluation that motivates TD.
 
 * :func:`td0` -- temporal-difference policy evaluation in a Gymnasium environment;
   :func:`td0_update` is its single update (a pure function, for the worked examples).
-* :func:`model_based` / :func:`model_based_mdp` -- the third deck's "simple empirical model
+* :func:`model_based` / :func:`model_based_mdp` -- the Lecture 13 deck's "simple empirical model
   learning": count the outcomes of each :math:`(s, a)`, normalise them into
   :math:`\hat T(s, a, s')`, record :math:`\hat R(s, a, s')`, and solve the learned MDP with
   :mod:`rl101.dp` "as if the learned model were correct".
@@ -16,7 +16,7 @@ episodes, and the sample-based policy evaluation that motivates TD.
   transitions ``(s, a, r, s2, terminated)``. Both feed :func:`model_based`.
 
 References: Sutton (1988); Sutton & Barto (2018), sections 6.1-6.3 (TD prediction, the random
-walk of example 6.2) and 8.1 (models); the third deck ("Lecture 13", after Klein & Abbeel's
+walk of example 6.2) and 8.1 (models); the Lecture 13 deck (after Klein & Abbeel's
 CS188): model-based learning, sample-based policy evaluation, TD learning.
 """
 
@@ -56,7 +56,7 @@ def td0_update(V, s: int, r: float, s2: int, done: bool, *, alpha: float,
 
     without the :math:`\gamma V(s')` term when ``done`` (``s2`` terminal). ``V`` (S,) -> (S,).
 
-    Third deck's example (:math:`\gamma = 1`, :math:`\alpha = 1/2`, after CS188): with
+    The Lecture 13 deck's example (:math:`\gamma = 1`, :math:`\alpha = 1/2`, after CS188): with
     :math:`V(B) = 0`, :math:`V(C) = 0`, :math:`V(D) = 8`, the transition ``B, east, C, -2``
     gives :math:`V(B) = -1`, then ``C, east, D, -2`` gives :math:`V(C) = 3`.
 
@@ -116,7 +116,7 @@ def td0(
         Cut episodes after this many steps (default: the env's time limit; safety net 100 000).
     callback : callable, optional
         ``callback(episode, V)`` after each episode with a copy of ``V`` (S,) (learning
-        curves such as Sutton & Barto's figure 6.2).
+        curves such as those of Sutton & Barto's example 6.2).
 
     Returns
     -------
@@ -132,7 +132,7 @@ def td0(
 
     References
     ----------
-    Sutton (1988); Sutton & Barto (2018), section 6.1 (tabular TD(0)); third deck (TD
+    Sutton (1988); Sutton & Barto (2018), section 6.1 (tabular TD(0)); the Lecture 13 deck (TD
     learning: "update V(s) each time we experience (s, a, s', r)").
     """
     rng = ck.check_rng(rng, "td0")
@@ -288,7 +288,7 @@ def model_based(
               \hat R(s, a, s') = \frac{1}{N(s, a, s')} \sum_{\text{visits}} r
 
     ("Count outcomes for each s, a; normalize to give an estimate of T(s, a, s'); discover
-    R(s, a, s') when we experience (s, a, s')", third deck).
+    R(s, a, s') when we experience (s, a, s')", the Lecture 13 deck).
 
     Parameters
     ----------
@@ -313,12 +313,12 @@ def model_based(
     counts : ndarray of int (S, A, S)
         :math:`N(s, a, s')`.
 
-    Example (third deck: four episodes, :math:`\hat T(C, east, D) = 3/4`)::
+    Example (the Lecture 13 deck: four episodes, :math:`\hat T(C, east, D) = 3/4`)::
 
         T, R, N = model_based(episodes, states=list("ABCDEx"),
                               actions=["north", "east", "exit"])
 
-    References: Sutton & Barto (2018), section 8.1; third deck ("Model-based learning").
+    References: Sutton & Barto (2018), section 8.1; the Lecture 13 deck ("Model-based learning").
     """
     states = list(states) if states is not None else None
     actions = list(actions) if actions is not None else None
@@ -392,7 +392,7 @@ def model_based_mdp(
     MDP
         ``P``, ``R`` of shape (S, A, S), with the given labels.
 
-    References: Sutton & Barto (2018), section 8.1; third deck ("Model-based learning":
+    References: Sutton & Barto (2018), section 8.1; the Lecture 13 deck ("Model-based learning":
     "learn the model empirically through experience; solve for values as if the learned
     model were correct").
     """
@@ -447,7 +447,7 @@ def sample_based_evaluation(
 ):
     r"""Iterative policy evaluation with sampled outcomes instead of the model's expectation.
 
-    The third deck's "sample-based policy evaluation": for every state, take ``n_samples``
+    The Lecture 13 deck's "sample-based policy evaluation": for every state, take ``n_samples``
     outcomes :math:`s'_1, \dots, s'_n` of :math:`(s, \pi(s))` and average
 
     .. math:: sample_i = R(s, \pi(s), s'_i) + \gamma V_k^\pi(s'_i), \qquad
@@ -481,7 +481,7 @@ def sample_based_evaluation(
     -------
     V : ndarray (S,)  (and the history if asked)
 
-    References: third deck ("Sample-based policy evaluation?"); Sutton & Barto (2018),
+    References: the Lecture 13 deck ("Sample-based policy evaluation?"); Sutton & Barto (2018),
     section 4.1 (the expected update it samples).
     """
     ck.check_mdp(mdp, "sample_based_evaluation")

@@ -2,7 +2,7 @@ r"""Eligibility traces: TD(lambda), SARSA(lambda) and Watkins's Q(lambda).
 
 "When reaching the goal for the first time, only the last (x, a) pair is modified. Previous
 pairs also had a role since they led to the last pair; they may be rewarded too, less and less
-as they are further away" (first deck). Each pair keeps an eligibility :math:`e(x, a)`, marked
+as they are further away" (the SCOOL deck). Each pair keeps an eligibility :math:`e(x, a)`, marked
 when the pair is visited and decayed by :math:`\gamma\lambda` every step; every TD error
 :math:`\delta` then updates all pairs in proportion to their eligibility:
 
@@ -10,7 +10,7 @@ when the pair is visited and decayed by :math:`\gamma\lambda` every step; every 
 
 Two ways to mark a visit (``traces=``):
 
-* ``"accumulating"``: :math:`e(x, a) \leftarrow e(x, a) + 1` (the first deck's algorithm);
+* ``"accumulating"``: :math:`e(x, a) \leftarrow e(x, a) + 1` (the SCOOL deck's algorithm);
 * ``"replacing"``: :math:`e(x, a) \leftarrow 1` ("e(x, a) is set to 1 when this pair is
   visited", the deck's prose; Singh & Sutton 1996).
 
@@ -22,7 +22,7 @@ deck's ``for (x, a) in X x A`` loop.
 References: Sutton & Barto (2018), chapter 12 (12.2 TD(lambda), 12.7 SARSA(lambda), 12.10
 Watkins's Q(lambda)) and, for the tabular algorithms in the deck's form, the first edition
 (1998), sections 7.3-7.6 and 7.8 (replacing traces); Watkins (1989); Singh & Sutton (1996);
-the first deck (eligibility traces, the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning
+the SCOOL deck (eligibility traces, the Q(lambda) algorithm, Q(lambda = 0.9) vs Q-learning
 over 100 runs in the maze).
 """
 
@@ -56,7 +56,7 @@ def trace_update(e, s: int, a: int | None = None, *, gamma: float, lam: float,
               1 & \text{replacing} \end{cases}
 
     Used before the update :math:`Q \leftarrow Q + \alpha \delta e` of the same step, this is
-    the first deck's loop (mark, update, then decay) with the decay moved to the start of the
+    the SCOOL deck's loop (mark, update, then decay) with the decay moved to the start of the
     next step: the updates are identical.
 
     Sutton & Barto (2018), equation 12.5 (accumulating); Singh & Sutton (1996) (replacing).
@@ -228,7 +228,7 @@ def q_lambda(
     progress: bool = False,
     callback: Callable[[int, np.ndarray], object] | None = None,
 ) -> Learned:
-    r"""Watkins's Q(lambda), the first deck's algorithm.
+    r"""Watkins's Q(lambda), the SCOOL deck's algorithm.
 
     Per episode, :math:`e \leftarrow 0`; choose :math:`a_0` in :math:`x_0`. Then, each step:
     emit :math:`a_t`, observe :math:`r_t, x_{t+1}`; choose :math:`a_{t+1}` with the behaviour
@@ -250,7 +250,7 @@ def q_lambda(
     and ``traces``.
 
     References: Watkins (1989); Sutton & Barto (2018), section 12.10 (first edition, 7.6);
-    first deck (the Q(lambda) algorithm; Q(lambda = 0.9) vs Q-learning in the maze).
+    the SCOOL deck (the Q(lambda) algorithm; Q(lambda = 0.9) vs Q-learning in the maze).
     """
     return _lambda_control(True, "q_lambda", env, n_episodes=n_episodes, gamma=gamma,
                            lam=lam, alpha=alpha, epsilon=epsilon, rng=rng, traces=traces,

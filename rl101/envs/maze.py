@@ -1,4 +1,4 @@
-r"""The first deck's maze escape: a partially observed maze, its non-stationary variants, and
+r"""The SCOOL deck's maze escape: a partially observed maze, its non-stationary variants, and
 environments that change at a given episode.
 
 "Goal: reach the green cell from any location. We use an extremely basic Q-Learning. Has a
@@ -21,7 +21,7 @@ The maze is Sutton & Barto's Dyna maze (example 8.1, 6 x 9), whose text layout i
 :data:`rl101.envs.PRESETS` ``["maze"]``; the deck's figures are lost in the text version, so
 the variants' cells are our choice, documented in :data:`MAZE_VARIANTS`.
 
-References: first deck (P. Preux), "Q-Learning in action: escaping a maze" and "Q-Learning
+References: the SCOOL deck (P. Preux), "Q-Learning in action: escaping a maze" and "Q-Learning
 continuously adapts to its environment"; Sutton & Barto (2018), examples 8.1-8.3 (the Dyna,
 blocking and shortcut mazes); Whitehead & Ballard (1991) on perceptual aliasing.
 """
@@ -150,7 +150,7 @@ def maze_mdp(variant: str = "original", *, layout=None, goal=None, walls=(),
 
 
 class PerceptualMazeEnv(gym.Env[int, int]):
-    """The first deck's maze, seen only through the 4 neighbouring cells.
+    """The SCOOL deck's maze, seen only through the 4 neighbouring cells.
 
     ## Description
     The agent moves deterministically in a maze (default: Sutton & Barto's 6 x 9 Dyna maze,
