@@ -14,7 +14,21 @@ FUNCTIONS = {
     "q_learning": "q_learning",
     "sarsa": "sarsa",
     "answer_on_policy": "answer_on_policy",
+    "double_q_update": "double_q_update",
 }
+
+
+def _double_q(target: str = "r + gamma * critic[s2, int(np.argmax(learner[s2]))]",
+              tables: str = "(Q1, Q2) if update_first else (Q2, Q1)",
+              step: str = "learner[s, a] += alpha * (target - learner[s, a])") -> str:
+    return f'''def double_q_update(Q1, Q2, s, a, r, s2, done, alpha, gamma, update_first):
+    Q1 = np.array(Q1, dtype=float)
+    Q2 = np.array(Q2, dtype=float)
+    learner, critic = {tables}
+    target = r if done else {target}
+    {step}
+    return Q1, Q2
+'''
 
 
 def _q_update(sample: str = "r if done else r + gamma * Q[s2].max()",
@@ -228,6 +242,17 @@ WRONG = [
      _sarsa(sample="r if terminated or truncated else r + gamma * Q[s2, a2]")),
     ("sarsa", "epsilon hard-coded to 0.1", _sarsa(behave=_BEHAVE.replace(
         "rng.random() < epsilon", "rng.random() < 0.1"))),
+    # -- double_q_update (second edition) ----------------------------------------------------
+    ("double_q_update", "the learning table values its own choice (plain Q-learning)",
+     _double_q(target="r + gamma * learner[s2].max()")),
+    ("double_q_update", "the other table chooses and the learning table values",
+     _double_q(target="r + gamma * learner[s2, int(np.argmax(critic[s2]))]")),
+    ("double_q_update", "update_first ignored (Q1 always learns)",
+     _double_q(tables="(Q1, Q2)")),
+    ("double_q_update", "done ignored (bootstraps from a terminal state)",
+     _double_q().replace("target = r if done else ", "target = ")),
+    ("double_q_update", "copies keep an integer table's dtype",
+     _double_q().replace("np.array(Q1, dtype=float)", "np.array(Q1)")),
     ("answer_on_policy", "Q-learning", 'answer_on_policy = "a"\n'),
     ("answer_on_policy", "both", 'answer_on_policy = "c"\n'),
     ("answer_on_policy", "neither", 'answer_on_policy = "d"\n'),
@@ -286,11 +311,26 @@ CORRECT = [
 '''),
 ]
 
+CORRECT.append(("double_q_update", "explicit branches, no aliasing", '''\
+def double_q_update(Q1, Q2, s, a, r, s2, done, alpha, gamma, update_first):
+    A = np.asarray(Q1, dtype=float).copy()
+    B = np.asarray(Q2, dtype=float).copy()
+    if update_first:
+        nxt = 0.0 if done else B[s2, np.argmax(A[s2])]
+        A[s, a] = (1 - alpha) * A[s, a] + alpha * (r + gamma * nxt)
+    else:
+        nxt = 0.0 if done else A[s2, np.argmax(B[s2])]
+        B[s, a] = (1 - alpha) * B[s, a] + alpha * (r + gamma * nxt)
+    return A, B
+'''))
+
 #: what the feedback of a WRONG entry (by label) must and must not say
 FEEDBACK = [
     ("truncation treated as termination (no bootstrap at the time limit)",
      ["a step cut by the time limit (truncated) is not terminal"], []),
     ("both", ["answer_on_policy = 'c' is not the right choice"], ["The right choice"]),
+    ("the learning table values its own choice (plain Q-learning)",
+     ["plain Q-learning"], []),
 ]
 
 DELEGATE = {
@@ -306,6 +346,11 @@ def q_update(Q, s, a, r, s2, done, alpha, gamma):
 def q_learning(env, n_episodes, gamma, alpha, epsilon, rng):
     return rl101.control.q_learning(env, n_episodes=n_episodes, gamma=gamma, alpha=alpha,
                                     epsilon=epsilon, rng=rng).Q
+''',
+    "double_q_update": '''import rl101.control
+def double_q_update(Q1, Q2, s, a, r, s2, done, alpha, gamma, update_first):
+    return rl101.control.double_q_update(Q1, Q2, s, a, r, s2, done, alpha=alpha, gamma=gamma,
+                                         update_first=update_first)
 ''',
     "sarsa": '''import rl101.control
 def sarsa(env, n_episodes, gamma, alpha, epsilon, rng):
