@@ -43,6 +43,7 @@ __all__ = [
     "every_visit_mc",
     "first_visit_mc",
     "mc_control",
+    "mc_control_update",
     "mc_policy_evaluation",
     "sample_episodes",
 ]
@@ -665,3 +666,45 @@ def mc_control(
         if callback is not None:
             callback(ep, np.array(Q, dtype=float))
     return Learned(np.array(Q, dtype=float), history)
+
+
+def mc_control_update(Q, N, episode, *, gamma: float, first_visit: bool = True,
+                      alpha: float | None = None):
+    r"""The Monte Carlo control update of one finished episode, returned as new ``(Q, N)``.
+
+    Working backwards, :math:`\zeta \leftarrow r_t + \gamma \zeta`; at each step kept (the
+    first visit of the pair :math:`(x_t, a_t)` with ``first_visit=True``, every step
+    otherwise):
+
+    .. math:: N(x_t, a_t) \leftarrow N(x_t, a_t) + 1, \qquad
+              Q(x_t, a_t) \leftarrow Q(x_t, a_t) + \frac{1}{N(x_t, a_t)}
+              \left[\zeta_t - Q(x_t, a_t)\right]
+
+    (a constant step ``alpha`` instead of :math:`1/N` when given). Steps are applied in time
+    order, as :func:`mc_control` does. ``Q`` (S, A) floats, ``N`` (S, A) counts, ``episode`` a
+    sequence of ``(s, a, r)`` triples (``r`` earned by taking ``a`` in ``s``); returns
+    ``(Q, N)``, new arrays (S, A).
+
+    Sutton & Barto (2018), sections 5.3-5.4 (the boxed algorithms' inner loop).
+    """
+    Q = np.array(Q, dtype=float)
+    N = np.array(N, dtype=float)
+    if Q.ndim != 2 or N.shape != Q.shape:
+        raise ValueError(f"mc_control_update needs Q and N of the same shape (S, A); got "
+                         f"{Q.shape} and {N.shape}")
+    gamma = ck.check_gamma(gamma, "mc_control_update")
+    if alpha is not None:
+        alpha = ck.check_unit(alpha, "alpha")
+    steps = [(int(s), int(a), float(r)) for s, a, r in episode]
+    S, A = Q.shape
+    for s, a, _ in steps:
+        ck.check_index(s, S, "s", "mc_control_update")
+        ck.check_index(a, A, "a", "mc_control_update")
+    returns = _episode_returns([r for _, _, r in steps], gamma)
+    pairs = [(s, a) for s, a, _ in steps]
+    use = _first_visits(pairs) if first_visit else [True] * len(pairs)
+    for (s, a), G, u in zip(pairs, returns, use, strict=True):
+        if u:
+            N[s, a] += 1
+            Q[s, a] += (alpha if alpha is not None else 1.0 / N[s, a]) * (G - Q[s, a])
+    return Q, N

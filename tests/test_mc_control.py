@@ -24,7 +24,7 @@ from rl101.control import (
     sarsa,
 )
 from rl101.dp import policy_evaluation, policy_iteration, q_from_v, value_iteration
-from rl101.mc import constant_alpha_mc, discounted_returns, mc_control
+from rl101.mc import constant_alpha_mc, discounted_returns, mc_control, mc_control_update
 
 
 class Recorder(gym.Wrapper):
@@ -284,3 +284,33 @@ def test_cumulative_regret():
     h["return"] = [-20.0, -15.0, -13.0]
     np.testing.assert_allclose(cumulative_regret(h, -13.0), [7.0, 9.0, 9.0])
     np.testing.assert_allclose(cumulative_regret([1.0, 0.0], 1.0), [0.0, 1.0])
+
+
+# -- the pure MC control update -------------------------------------------------------------
+def test_mc_control_update_by_hand():
+    Q, N = np.zeros((3, 2)), np.zeros((3, 2))
+    episode = [(0, 1, 1.0), (1, 0, 0.0), (0, 1, 2.0)]  # (0, 1) visited twice
+    q1, n1 = mc_control_update(Q, N, episode, gamma=0.5)
+    # returns: zeta_2 = 2, zeta_1 = 0 + 0.5 * 2 = 1, zeta_0 = 1 + 0.5 * 1 = 1.5
+    np.testing.assert_allclose(q1, [[0, 1.5], [1.0, 0], [0, 0]])
+    np.testing.assert_allclose(n1, [[0, 1], [1, 0], [0, 0]])
+    q2, n2 = mc_control_update(Q, N, episode, gamma=0.5, first_visit=False)
+    np.testing.assert_allclose(q2, [[0, 1.75], [1.0, 0], [0, 0]])  # mean of 1.5 and 2
+    np.testing.assert_allclose(n2, [[0, 2], [1, 0], [0, 0]])
+    q3, _ = mc_control_update(q1, n1, [(0, 1, 0.5)], gamma=0.5)
+    np.testing.assert_allclose(q3[0, 1], 1.0)  # running mean of 1.5 and 0.5
+    q4, _ = mc_control_update(Q, N, episode, gamma=0.5, alpha=0.1)
+    np.testing.assert_allclose(q4[0, 1], 0.15)
+    assert Q.sum() == 0 and N.sum() == 0
+    with pytest.raises(ValueError, match="same shape"):
+        mc_control_update(Q, N[:2], episode, gamma=0.5)
+
+
+def test_mc_control_update_matches_mc_control():
+    base = envs.make_env(envs.random_walk(5, controllable=True))
+    env = Recorder(base)
+    learned = mc_control(env, n_episodes=5, gamma=0.9, epsilon=1.0, rng=rng(8))
+    Q, N = np.zeros((7, 2)), np.zeros((7, 2))
+    for ep in env.episodes:
+        Q, N = mc_control_update(Q, N, ep, gamma=0.9)
+    np.testing.assert_allclose(learned.Q, Q)

@@ -13,7 +13,29 @@ FUNCTIONS = {
     "td0_update": "td0_update",
     "td0": "td0",
     "answer_bootstrap": "answer_bootstrap",
+    "mc_control_update": "mc_control_update",
 }
+
+
+def _mc_update(ret: str = "G = episode[t][2] + gamma * G",
+               visit: str = "if (s, a) in seen:\n            continue\n        seen.add((s, a))",
+               step: str = "Q[s, a] += (returns[t] - Q[s, a]) / N[s, a]",
+               copy: str = "np.array(Q, dtype=float)") -> str:
+    return f'''def mc_control_update(Q, N, episode, gamma):
+    Q = {copy}
+    N = np.array(N, dtype=float)
+    returns = [0.0] * len(episode)
+    G = 0.0
+    for t in range(len(episode) - 1, -1, -1):
+        {ret}
+        returns[t] = G
+    seen = set()
+    for t, (s, a, r) in enumerate(episode):
+        {visit}
+        N[s, a] += 1
+        {step}
+    return Q, N
+'''
 
 # the shared first lines of the model-estimation variants: the counts N(s, a, s') and the
 # reward sums
@@ -165,6 +187,16 @@ WRONG = [
     ("answer_bootstrap", "Monte Carlo only", 'answer_bootstrap = "b"\n'),
     ("answer_bootstrap", "both", 'answer_bootstrap = "c"\n'),
     ("answer_bootstrap", "neither", 'answer_bootstrap = "d"\n'),
+    # -- mc_control_update (second edition) --------------------------------------------------
+    ("mc_control_update", "every-visit instead of first-visit", _mc_update(visit="pass")),
+    ("mc_control_update", "gamma ignored (undiscounted returns)",
+     _mc_update(ret="G = episode[t][2] + G")),
+    ("mc_control_update", "the reward alone instead of the return",
+     _mc_update(ret="G = episode[t][2]")),
+    ("mc_control_update", "Q replaced by the last return (no average)",
+     _mc_update(step="Q[s, a] = returns[t]")),
+    ("mc_control_update", "copy keeps an integer table's dtype",
+     _mc_update(copy="np.array(Q)")),
 ]
 
 #: correct answers written differently from the solution: they must get full marks
@@ -201,6 +233,23 @@ CORRECT = [
 '''),
 ]
 
+CORRECT.append(("mc_control_update", "first visits found from the end, returns kept in a dict",
+                '''def mc_control_update(Q, N, episode, gamma):
+    Q = np.asarray(Q, dtype=float).copy()
+    N = np.asarray(N, dtype=float).copy()
+    first = {}
+    for t, (s, a, _) in enumerate(episode):
+        first.setdefault((s, a), t)
+    G = 0.0
+    for t in reversed(range(len(episode))):
+        s, a, r = episode[t]
+        G = r + gamma * G
+        if first[(s, a)] == t:
+            N[s, a] = N[s, a] + 1
+            Q[s, a] = Q[s, a] + (G - Q[s, a]) / N[s, a]
+    return Q, N
+'''))
+
 #: what the feedback of a WRONG entry (by label) must and must not say
 FEEDBACK = [
     ("truncation treated as termination (no bootstrap at the time limit)",
@@ -210,6 +259,10 @@ FEEDBACK = [
 ]
 
 DELEGATE = {
+    "mc_control_update": '''import rl101.mc
+def mc_control_update(Q, N, episode, gamma):
+    return rl101.mc.mc_control_update(Q, N, episode, gamma=gamma)
+''',
     "estimate_model": '''import rl101.td
 def estimate_model(episodes, n_states, n_actions):
     T_hat, R_hat, _counts = rl101.td.model_based(episodes, n_states, n_actions)
