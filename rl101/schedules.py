@@ -152,10 +152,11 @@ class LinearDecay(Schedule):
 @dataclass(frozen=True)
 class ExponentialDecay(Schedule):
     r"""The Aguzzi deck's exponential decay,
-    :math:`v_t = v_{min} + (v_{max} - v_{min})\, e^{-\lambda t}`.
+    :math:`v_t = v_{min} + (v_{max} - v_{min})\, e^{-\kappa t}`.
 
     ``start`` is :math:`v_{max}` (the value at ``t = 0``), ``end`` is :math:`v_{min}` (the
-    limit), ``rate`` is :math:`\lambda \ge 0`.
+    limit), ``rate`` is :math:`\kappa \ge 0` (the deck writes :math:`\lambda`; the book keeps
+    :math:`\lambda` for traces).
     """
 
     start: float
@@ -266,10 +267,10 @@ def exponential_decay(start: float, end: float, rate: float, *, per: str = "epis
                       ) -> ExponentialDecay:
     r"""Exponential decay, exactly as the Aguzzi deck writes it:
 
-    .. math:: \epsilon_t = \epsilon_{min} + (\epsilon_{max} - \epsilon_{min})\, e^{-\lambda t}
+    .. math:: \epsilon_t = \epsilon_{min} + (\epsilon_{max} - \epsilon_{min})\, e^{-\kappa t}
 
     with ``start`` :math:`= \epsilon_{max}`, ``end`` :math:`= \epsilon_{min}`, ``rate``
-    :math:`= \lambda`.
+    :math:`= \kappa` (the deck's :math:`\lambda`).
 
     Reference: the Aguzzi deck, "Q-learning -- practical tips" (epsilon-decay).
     """
