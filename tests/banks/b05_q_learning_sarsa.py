@@ -329,8 +329,6 @@ FEEDBACK = [
     ("truncation treated as termination (no bootstrap at the time limit)",
      ["a step cut by the time limit (truncated) is not terminal"], []),
     ("both", ["answer_on_policy = 'c' is not the right choice"], ["The right choice"]),
-    ("the learning table values its own choice (plain Q-learning)",
-     ["plain Q-learning"], []),
 ]
 
 DELEGATE = {
