@@ -25,7 +25,7 @@ softmax temperature :math:`\tau`: small callables of a counter.
 
 The decks' formulas are here as :func:`constant`, :func:`linear_decay`,
 :func:`exponential_decay` (the Aguzzi deck, "Q-learning -- practical tips") and
-:func:`inverse_count` (:math:`\alpha = 1 / (1 + n(s, a))`, the SCOOL deck and the topic notes).
+:func:`inverse_count` (:math:`\alpha = 1 / (1 + n(s, a))`, the SCOOL deck, the topic notes).
 A learner validates the whole range of a schedule before it starts (``alpha`` and ``epsilon`` in
 :math:`[0, 1]`, ``temperature`` positive), so a bad schedule fails at once with a
 ``ValueError``, not after an hour of training.
@@ -152,10 +152,11 @@ class LinearDecay(Schedule):
 @dataclass(frozen=True)
 class ExponentialDecay(Schedule):
     r"""The Aguzzi deck's exponential decay,
-    :math:`v_t = v_{min} + (v_{max} - v_{min})\, e^{-\lambda t}`.
+    :math:`v_t = v_{min} + (v_{max} - v_{min})\, e^{-\kappa t}`.
 
     ``start`` is :math:`v_{max}` (the value at ``t = 0``), ``end`` is :math:`v_{min}` (the
-    limit), ``rate`` is :math:`\lambda \ge 0`.
+    limit), ``rate`` is :math:`\kappa \ge 0` (the deck writes :math:`\lambda`; the book keeps
+    :math:`\lambda` for traces).
     """
 
     start: float
@@ -266,10 +267,10 @@ def exponential_decay(start: float, end: float, rate: float, *, per: str = "epis
                       ) -> ExponentialDecay:
     r"""Exponential decay, exactly as the Aguzzi deck writes it:
 
-    .. math:: \epsilon_t = \epsilon_{min} + (\epsilon_{max} - \epsilon_{min})\, e^{-\lambda t}
+    .. math:: \epsilon_t = \epsilon_{min} + (\epsilon_{max} - \epsilon_{min})\, e^{-\kappa t}
 
     with ``start`` :math:`= \epsilon_{max}`, ``end`` :math:`= \epsilon_{min}`, ``rate``
-    :math:`= \lambda`.
+    :math:`= \kappa` (the deck's :math:`\lambda`).
 
     Reference: the Aguzzi deck, "Q-learning -- practical tips" (epsilon-decay).
     """
@@ -280,8 +281,9 @@ def inverse_count(power: float = 1.0, *, per: str = "visit") -> InverseCount:
     r"""The visit-count step size :math:`\alpha(s, a) = 1 / (1 + n(s, a))` (``power = 1``).
 
     ``n(s, a)`` counts the earlier updates of the pair, so the first update uses
-    :math:`\alpha = 1`. The SCOOL deck: :math:`\alpha(x, a) \equiv 1/(n(x, a) + 1)`; the topic notes
-    (worked example): :math:`\alpha = 1/(1 + \text{visits}(s, a))`. See :class:`InverseCount`.
+    :math:`\alpha = 1`. The SCOOL deck: :math:`\alpha(x, a) \equiv 1/(n(x, a) + 1)`;
+    the topic notes (worked example): :math:`\alpha = 1/(1 + \text{visits}(s, a))`.
+    See :class:`InverseCount`.
     """
     return InverseCount(power, per)
 

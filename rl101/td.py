@@ -16,7 +16,7 @@ episodes, and the sample-based policy evaluation that motivates TD.
   transitions ``(s, a, r, s2, terminated)``. Both feed :func:`model_based`.
 
 References: Sutton (1988); Sutton & Barto (2018), sections 6.1-6.3 (TD prediction, the random
-walk of example 6.2) and 8.1 (models); the Lecture 13 deck ("Lecture 13", after Klein & Abbeel's
+walk of example 6.2) and 8.1 (models); the Lecture 13 deck (after Klein & Abbeel's
 CS188): model-based learning, sample-based policy evaluation, TD learning.
 """
 
@@ -116,7 +116,7 @@ def td0(
         Cut episodes after this many steps (default: the env's time limit; safety net 100 000).
     callback : callable, optional
         ``callback(episode, V)`` after each episode with a copy of ``V`` (S,) (learning
-        curves such as Sutton & Barto's figure 6.2).
+        curves such as those of Sutton & Barto's example 6.2).
 
     Returns
     -------
