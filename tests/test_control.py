@@ -73,7 +73,7 @@ def one_step_env(n_actions: int = 4) -> gym.Env:
                              initial=[1.0, 0.0]))
 
 
-# -- single updates: the fifth deck's worked example ---------------------------------------
+# -- single updates: the topic notes' worked example ---------------------------------------
 def test_q_update_worked_example():
     """Q((5,5), North) = 8.250 -> 8.325: r = -1, max Q((5,6), .) = 10, alpha 0.1, gamma 1."""
     mdp = envs.gridworld("worked")
@@ -413,7 +413,7 @@ def test_exponential_decay_is_the_decks_formula():
 
 
 def test_inverse_count_and_constant():
-    """alpha = 1 / (1 + n(s, a)): first deck and fifth deck."""
+    """alpha = 1 / (1 + n(s, a)): the SCOOL deck and the topic notes."""
     s = inverse_count()
     assert [s(n) for n in range(4)] == [1.0, 0.5, 1 / 3, 0.25]
     assert s.per == "visit"

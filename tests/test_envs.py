@@ -641,7 +641,7 @@ def test_render_without_mode_warns():
         assert env.render() is None
 
 
-# -- the first deck's perceptual maze and its variants ---------------------------------------
+# -- the SCOOL deck's perceptual maze and its variants ---------------------------------------
 def test_perceptual_maze_passes_check_env():
     for env_id in envs.PARTIAL_ENV_IDS:
         env = gym.make(env_id)

@@ -103,7 +103,7 @@ def test_tile_coder_generalises_and_hashes():
 
 # -- semi-gradient TD(0) -------------------------------------------------------------------
 def test_semi_gradient_update_matches_tabular():
-    """One-hot features: the semi-gradient update is td0_update (third deck's numbers)."""
+    """One-hot features: the semi-gradient update is td0_update (the Lecture 13 deck's numbers)."""
     X = np.eye(5)
     V = np.array([0.0, 0.0, 0.0, 8.0, 0.0])
     w = fa.semi_gradient_td0_update(V, X[1], -2.0, X[2], False, alpha=0.5, gamma=1.0)

@@ -174,7 +174,7 @@ def test_td0_truncation_bootstraps():
     assert_allclose(V, [5.0, 5.0, 0.0, 0.0])  # V(0) <- 0 + V(1); nothing else happened
 
 
-# -- model-based learning: the third deck's four episodes ----------------------------------
+# -- model-based learning: the Lecture 13 deck's four episodes ----------------------------------
 STATES = ["A", "B", "C", "D", "E", "x"]
 ACTIONS = ["north", "east", "exit"]
 DECK_EPISODES = [
@@ -297,7 +297,7 @@ def test_model_learned_from_collected_episodes():
 def test_sample_based_evaluation_approaches_the_true_value():
     mdp = envs.little_mdp()
     policy = np.full((3, 3), 1 / 3)
-    truth = policy_evaluation(mdp, policy)  # (0.61, 0.82, 1.29), first deck
+    truth = policy_evaluation(mdp, policy)  # (0.61, 0.82, 1.29), the SCOOL deck
     runs = np.array([sample_based_evaluation(mdp, policy, n_samples=200, n_sweeps=80, rng=rng)
                      for rng in seeds(4, 10)])
     assert_allclose(runs.mean(axis=0), truth, atol=0.05)

@@ -2,8 +2,8 @@
 
 Each ``WRONG`` entry replaces one solution cell; it must lose the points of that exercise's test
 cell (and only those). Each ``DELEGATE`` entry calls rl101's reference instead of computing the
-answer; it must score 0 on its test cell. The lecture decks' own slips are here: the first
-deck's "computing V by gradient descent" (the wrong state, the wrong sign) and the second
+answer; it must score 0 on its test cell. The lecture decks' own slips are here: the SCOOL
+deck's "computing V by gradient descent" (the wrong state, the wrong sign) and the RL 101
 deck's argmax where least squares minimise.
 """
 
@@ -106,9 +106,9 @@ WRONG = [
     ("tile_coder", "offsets forgotten: every tiling is the same grid",
      _tiles(coords="np.floor(u[:, None, :] + 0 * offsets).astype(int)")),
     # -- semi_gradient_td0_update -----------------------------------------------------------
-    ("semi_gradient_td0_update", "the first deck's sign: w - alpha delta x",
+    ("semi_gradient_td0_update", "the SCOOL deck's sign: w - alpha delta x",
      _sg(step="w - alpha * (target - w @ x) * x")),
-    ("semi_gradient_td0_update", "the first deck's V(x_{t+1}): updated along x(s')",
+    ("semi_gradient_td0_update", "the SCOOL deck's V(x_{t+1}): updated along x(s')",
      _sg(step="w + alpha * (target - w @ x) * x2")),
     ("semi_gradient_td0_update", "bootstraps through a terminal state (done ignored)",
      _sg(target="r + gamma * (w @ x2)")),
@@ -123,7 +123,7 @@ WRONG = [
     ("lstd", "gamma forgotten", _lstd(A="X.T @ (X - X2)")),
     ("lstd", "least-squares regression of r on X (no bootstrapping)", _lstd(A="X.T @ X")),
     # -- lsq_q_iteration --------------------------------------------------------------------
-    ("lsq_q_iteration", "the second deck's argmax: a step that increases the squared error",
+    ("lsq_q_iteration", "the RL 101 deck's argmax: a step that increases the squared error",
      _lsqi(fit="theta[b] + 0.5 * X[rows].T @ (X[rows] @ theta[b] - target[rows]) "
                "/ rows.sum()")),
     ("lsq_q_iteration", "mean over the next actions instead of the max",
