@@ -380,7 +380,7 @@ def test_a_function_schedule_is_checked_as_it_goes():
 
 # -- schedules -------------------------------------------------------------------------------
 def test_linear_decay_is_the_decks_formula():
-    """Fourth deck: epsilon = max(epsilon_min, epsilon_max - t / epsilon_decay)."""
+    """The Aguzzi deck: epsilon = max(epsilon_min, epsilon_max - t / epsilon_decay)."""
     s = linear_decay(1.0, 0.05, 200)
     for t in [0, 1, 57, 189, 190, 191, 1000]:
         assert_allclose(s(t), max(0.05, 1.0 - t / 200))
@@ -402,7 +402,7 @@ def test_linear_decay_is_the_decks_formula():
 
 
 def test_exponential_decay_is_the_decks_formula():
-    """Fourth deck: epsilon = epsilon_min + (epsilon_max - epsilon_min) * exp(-lambda t)."""
+    """The Aguzzi deck: epsilon = epsilon_min + (epsilon_max - epsilon_min) * exp(-lambda t)."""
     s = exponential_decay(1.0, 0.01, 0.005, per="step")
     for t in [0, 1, 100, 1000, 10_000]:
         assert_allclose(s(t), 0.01 + 0.99 * math.exp(-0.005 * t))

@@ -69,7 +69,7 @@ def test_random_walk_envs_registered():
 
 # -- TD(0) ---------------------------------------------------------------------------------
 def test_td0_update_deck_example():
-    """Third deck, after CS188: gamma = 1, alpha = 1/2, V(D) = 8; B -east-> C (-2) then
+    """The Lecture 13 deck, after CS188: gamma = 1, alpha = 1/2, V(D) = 8; B -east-> C (-2) then
     C -east-> D (-2) give V(B) = -1, then V(C) = 3."""
     A, B, C, D, E = range(5)
     V = np.array([0.0, 0.0, 0.0, 8.0, 0.0])

@@ -131,7 +131,7 @@ def test_q_lambda_converges_to_q_star_and_cuts_its_traces():
 
 
 def test_q_lambda_escapes_the_maze_faster_than_q_learning():
-    """First deck: "100 runs of Q-Learning vs. 100 runs of Q(lambda = 0.9)" in the maze.
+    """The SCOOL deck: "100 runs of Q-Learning vs. 100 runs of Q(lambda = 0.9)" in the maze.
     Here 10 seeded runs each on the fully observed maze (r = 100 at the goal, gamma 0.9,
     alpha 0.1, epsilon 0.1, start anywhere), 60 episodes: the traces spread the first
     reward along the path, so Q(0.9) needs far fewer steps (we measured it faster in 10 of
