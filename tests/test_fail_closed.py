@@ -13,6 +13,7 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import importlib
+import inspect
 import pkgutil
 import sys
 import types
@@ -140,15 +141,22 @@ def library_modules() -> list[str]:
     return names
 
 
+def _function(obj):
+    """``obj`` itself, or the function that ``functools.lru_cache`` / ``wraps`` put around."""
+    obj = inspect.unwrap(obj) if callable(obj) else obj
+    return obj if isinstance(obj, types.FunctionType) else None
+
+
 def _raw_functions(obj):
-    """The functions behind a class member: plain, static, class methods, properties."""
+    """The functions behind a class member: plain, static, class methods, properties (each
+    unwrapped from ``functools.lru_cache`` and the like)."""
     if isinstance(obj, (staticmethod, classmethod)):
-        return [obj.__func__]
-    if isinstance(obj, property):
-        return [f for f in (obj.fget, obj.fset, obj.fdel) if f is not None]
-    if isinstance(obj, types.FunctionType):
-        return [obj]
-    return []
+        found = [obj.__func__]
+    elif isinstance(obj, property):
+        found = [obj.fget, obj.fset, obj.fdel]
+    else:
+        found = [obj]
+    return [f for f in map(_function, (f for f in found if f is not None)) if f is not None]
 
 
 def _written_in_rl101(fn) -> bool:
@@ -163,8 +171,8 @@ def public_callables(module_name: str):
     for name, value in sorted(vars(mod).items()):
         if getattr(value, "__module__", None) != module_name:
             continue
-        if isinstance(value, types.FunctionType):
-            out.append((f"{module_name}.{name}", value))
+        if _function(value) is not None:
+            out.append((f"{module_name}.{name}", _function(value)))
         elif isinstance(value, type):
             for klass in value.__mro__:
                 if not klass.__module__.startswith("rl101"):
