@@ -10,8 +10,9 @@ value is a function with parameters, :math:`\hat v(s, \mathbf{w}) = \mathbf{w}^\
   exactly one active tile per tiling, asymmetric offsets, optional hashing).
 * **Prediction** from recorded :class:`Transitions`: :func:`gradient_mc`,
   :func:`semi_gradient_td0` (and its single update :func:`semi_gradient_td0_update`),
-  :func:`lstd`; their common limit, the projected Bellman fixed point, in expectation:
-  :func:`td_fixed_point`, :func:`expected_td_iterates`, :func:`project`,
+  :func:`n_step_semi_gradient_td` (and :func:`n_step_semi_gradient_td_runs`, many runs and
+  step sizes at once), :func:`lstd`; their common limit, the projected Bellman fixed point,
+  in expectation: :func:`td_fixed_point`, :func:`expected_td_iterates`, :func:`project`,
   :func:`on_policy_distribution`.
 * **Control**: :func:`semi_gradient_sarsa` (any Gymnasium env, tile-coded),
   :func:`mountain_car_sarsa` (Sutton & Barto's figures 10.1-10.2, many runs at once).
@@ -59,6 +60,8 @@ __all__ = [
     "lstd",
     "mdp_transitions",
     "mountain_car_sarsa",
+    "n_step_semi_gradient_td",
+    "n_step_semi_gradient_td_runs",
     "off_policy_td",
     "on_policy_distribution",
     "project",
@@ -532,6 +535,142 @@ def gradient_mc(transitions, features, *, gamma: float, alpha: float, w0=None) -
     for i in range(_size(batch)):
         w += alpha * (G[i] - X[i] @ w) * X[i]
     return w
+
+
+def _episodes(batch: Transitions) -> list[tuple[int, int]]:
+    """``(start, stop)`` row ranges of the episodes of a batch (rows after the last ``end``
+    form a last, unfinished episode)."""
+    stops = (np.flatnonzero(batch.end) + 1).tolist()
+    N = _size(batch)
+    if not stops or stops[-1] != N:
+        stops.append(N)
+    return list(zip([0, *stops[:-1]], stops, strict=True))
+
+
+def n_step_semi_gradient_td(transitions, features, *, n: int, gamma: float, alpha: float,
+                            w0=None, callback: Callable[[int, np.ndarray], Any] | None = None
+                            ) -> np.ndarray:
+    r"""n-step semi-gradient TD evaluation from recorded episodes, in their order.
+
+    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[G_{\tau:\tau+n} -
+              \hat v(S_\tau, \mathbf{w})\right] \mathbf{x}(S_\tau), \qquad
+              G_{\tau:\tau+n} = \sum_{i=\tau}^{h-1} \gamma^{i-\tau} r_i
+              + \gamma^{h-\tau}\, \hat v(S_h, \mathbf{w}),\ h = \min(\tau + n, T)
+
+    for :math:`\tau = 0, \dots, T-1` of each episode (:math:`r_i` is the reward of step
+    :math:`i`, S&B's :math:`R_{i+1}`); the bootstrap term is dropped when :math:`S_h` is
+    terminal (:math:`h = T` and the episode terminated), kept when a time limit cut the
+    episode. Updates happen in the order of Sutton & Barto's online algorithm (update
+    :math:`\tau` at time :math:`\tau + n - 1`, the last :math:`n - 1` at the episode's end),
+    each bootstrap reading the current ``w``. ``n = 1`` is :func:`semi_gradient_td0`;
+    :math:`n \ge T` is gradient Monte Carlo with updates during the episode; with one-hot
+    features it is tabular n-step TD. Inputs as :func:`semi_gradient_td0` (``callback(episode,
+    w)`` after every episode); returns ``w`` (d,). Many runs and step sizes at once:
+    :func:`n_step_semi_gradient_td_runs`.
+
+    Sutton & Barto (2018), section 7.1 (the n-step TD box) and section 9.4 (equation 9.15,
+    figure 9.2, right).
+    """
+    batch = _check_transitions(transitions, "n_step_semi_gradient_td")
+    n = _checks.check_positive_int(n, "n")
+    gamma = _checks.check_unit(gamma, "gamma")
+    alpha = _check_step(alpha)
+    X = _feature_matrix(features, batch.s)
+    X2 = _feature_matrix(features, batch.s2)
+    d = X.shape[-1]
+    w = np.zeros(d) if w0 is None else _as_weights(w0, d, "w0")
+    r = batch.r
+    for ep, (start, stop) in enumerate(_episodes(batch)):
+        T = stop - start
+        for tau in range(T):
+            h = min(tau + n, T)
+            G = float(np.sum(gamma ** np.arange(h - tau) * r[start + tau:start + h]))
+            if h < T:                                 # S_h is the state of row start + h
+                G += gamma ** (h - tau) * float(X[start + h] @ w)
+            elif not batch.terminated[stop - 1]:      # cut by a time limit: bootstrap
+                G += gamma ** (h - tau) * float(X2[stop - 1] @ w)
+            x = X[start + tau]
+            w += alpha * (G - float(x @ w)) * x
+        if callback is not None:
+            callback(ep, w.copy())
+    return w
+
+
+def n_step_semi_gradient_td_runs(runs, features, *, n: int, gamma: float, alpha,
+                                 callback: Callable[[int, np.ndarray], Any] | None = None
+                                 ) -> np.ndarray:
+    r""":func:`n_step_semi_gradient_td` for ``R`` independent runs and ``K`` step sizes at
+    once, vectorised over both (the runs' episodes are processed in lock step).
+
+    ``runs``: a list of ``R`` :class:`Transitions` (or lists of episodes), each with the same
+    number of episodes ``E``; ``alpha``: a step size or an array (K,). Every (step size, run)
+    pair is its own learner with weights ``W[k, r]``, started at 0; its updates are exactly
+    those of :func:`n_step_semi_gradient_td` on run ``r`` with ``alpha[k]``.
+    ``callback(episode, W)`` after episode ``e`` of every run, with ``W`` (K, R, d) (a view:
+    copy it to keep it). Returns ``W`` (K, R, d). Features with a single active binary feature
+    (:class:`StateAggregation`, :class:`OneHot`) update one weight per learner and step; other
+    feature maps are evaluated densely.
+
+    This is what Sutton & Barto's figure 9.2 (right) needs: 100 runs of 10 episodes for each
+    of 10 values of ``n`` and a range of step sizes.
+    """
+    batches = [_check_transitions(b, "n_step_semi_gradient_td_runs") for b in runs]
+    if not batches:
+        raise ValueError("n_step_semi_gradient_td_runs needs at least one run")
+    n = _checks.check_positive_int(n, "n")
+    gamma = _checks.check_unit(gamma, "gamma")
+    alphas = np.atleast_1d(np.asarray(alpha, dtype=float))
+    if alphas.ndim != 1 or not np.all(np.isfinite(alphas)) or np.any(alphas < 0):
+        raise ValueError(f"alpha must be a non-negative step size or an array (K,); got {alpha}")
+    spans = [_episodes(b) for b in batches]
+    E = len(spans[0])
+    if any(len(sp) != E for sp in spans):
+        raise ValueError("every run must have the same number of episodes; got "
+                         f"{sorted({len(sp) for sp in spans})}")
+    R, K = len(batches), len(alphas)
+    single = isinstance(features, StateAggregation | OneHot)
+    d = features.n_features if single else _feature_matrix(features, batches[0].s[:1]).shape[-1]
+    W = np.zeros((K, R, d + 1 if single else d))       # single: column d is "no feature", 0
+    rows = np.arange(R)
+    for e in range(E):
+        # -- episode e of every run, padded to the longest: states S_0..S_T, rewards -------
+        T = np.array([sp[e][1] - sp[e][0] for sp in spans])
+        Tmax = int(T.max())
+        states = np.zeros((R, Tmax + 1) + np.shape(batches[0].s)[1:], dtype=batches[0].s.dtype)
+        rew = np.zeros((R, Tmax + n))
+        term = np.zeros(R, dtype=bool)
+        for i, (b, (start, stop)) in enumerate(zip(batches, (sp[e] for sp in spans),
+                                                   strict=True)):
+            states[i, :stop - start] = b.s[start:stop]
+            states[i, stop - start:] = b.s2[stop - 1]
+            rew[i, :stop - start] = b.r[start:stop]
+            term[i] = b.terminated[stop - 1]
+        # the n rewards of every tau: sum_k gamma^k r_{tau+k} (zeros pad past T)
+        Rn = np.zeros((R, Tmax))
+        for k in range(min(n, Tmax)):
+            Rn += gamma ** k * rew[:, k:k + Tmax]
+        if single:
+            g = (features.group(states) if isinstance(features, StateAggregation)
+                 else features.active(states)[..., 0])
+            g = np.where(g < 0, d, g)
+        else:
+            X = _feature_matrix(features, states)      # (R, Tmax + 1, d)
+        for tau in range(Tmax):
+            live = tau < T
+            h = np.minimum(tau + n, T)
+            discount = gamma ** (h - tau) * ((h < T) | ~term)
+            if single:
+                gt, gh = g[:, tau], g[rows, h]
+                G = Rn[:, tau] + discount * W[:, rows, gh]
+                W[:, rows, gt] += alphas[:, None] * (G - W[:, rows, gt]) * (live & (gt < d))
+            else:
+                x, xh = X[:, tau], X[rows, h]
+                G = Rn[:, tau] + discount * np.einsum("krd,rd->kr", W, xh)
+                delta = (G - np.einsum("krd,rd->kr", W, x)) * live
+                W += alphas[:, None, None] * delta[..., None] * x[None]
+        if callback is not None:
+            callback(e, W[..., :d])
+    return W[..., :d].copy()
 
 
 def lstd(transitions, features, *, gamma: float, weights=None, reg: float = 0.0) -> np.ndarray:

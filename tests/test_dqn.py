@@ -366,3 +366,58 @@ def test_maximization_bias_double_q_goes_left_less():
     assert q[5:40].mean() > 0.6                            # the bias: far above 5 %
     assert d[5:40].mean() < q[5:40].mean() - 0.2
     assert d[80:].mean() < 0.15
+
+
+# -------------------------------------------------------------------------------------------
+# the benchmarks' helpers (rl101.bench.dqn, rl101.bench.mountaincar): small, no training
+# -------------------------------------------------------------------------------------------
+def test_bench_greedy_mean_runs_episodes_side_by_side():
+    """The batched evaluation equals the mean of the 10 episodes run one at a time with the
+    same seeds (a fixed policy: push toward the pole's lean)."""
+    from rl101.bench.dqn import greedy_mean
+
+    def lean(obs):  # (k, 4) -> (k,)
+        return (np.asarray(obs)[:, 2] > 0).astype(int)
+
+    one_by_one = []
+    for k in range(10):
+        env = gym.make("CartPole-v1")
+        obs, _ = env.reset(seed=10_000 * (k + 1) + 3)
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(int(lean(obs[None])[0]))
+            total, done = total + r, term or trunc
+        one_by_one.append(total)
+    assert_allclose(greedy_mean(lean, 3), np.mean(one_by_one))
+    assert greedy_mean(lambda obs: np.zeros(len(obs), dtype=int), 0) < 20  # always left falls
+
+
+def test_bench_tables_from_records(tmp_path, capsys):
+    from rl101.bench import dqn as bench
+
+    rec = {"budget": 50_000, "seconds": 30.0, "cpu": 20.0, "train_cpu": 18.0,
+           "load_start": 1.0, "load_end": 2.0}
+    path = tmp_path / "runs.jsonl"
+    rows = [dict(rec, learner=name, seed=s, steps=steps) for name, s, steps in
+            [("rl101", 1, 21_000), ("rl101", 0, None), ("SB3", 0, 5_000)]]
+    path.write_text("".join(__import__("json").dumps(r) + "\n" for r in rows))
+    bench.main(["--report", str(path)])
+    out = capsys.readouterr().out
+    assert "1/2" in out and "- 21k" in out and "1/1" in out and "50,000" in out
+
+
+def test_bench_mountaincar_discretise_and_summary():
+    from rl101.bench.mountaincar import Discretise, run_tabular, summary, table
+
+    env = Discretise(gym.make("MountainCar-v0"), (4, 5))
+    assert env.observation_space.n == 20
+    low, high = env.unwrapped.observation_space.low, env.unwrapped.observation_space.high
+    assert env.observation(low) == 0 and env.observation(high) == 19
+    assert env.observation([low[0], high[1]]) == 4           # first row, last column
+    s = summary([200, 150, 200, 90], [False, True, False, True], [200, 350, 550, 640], 600)
+    assert s == {"episodes": 4, "successes": 2, "last_episodes": 2, "last_successes": 1,
+                 "last_mean_steps": 145.0, "first_success_step": 350}
+    r = run_tabular(0, 500)               # 3 episodes of at most 200 steps
+    assert r["episodes"] == 3 and 0 <= r["greedy_successes"] <= 10
+    text = table([dict(r, learner="tabular Q", seed=0, budget=500)])
+    assert "tabular Q" in text and "500 environment steps" in text

@@ -141,6 +141,81 @@ def test_semi_gradient_td0_equals_tabular_td0(feature_kind):
     assert_allclose(w, V, atol=1e-12)
 
 
+def _tabular_n_step_td(episodes, n_states, *, n, gamma, alpha):
+    """Sutton & Barto's n-step TD box (section 7.1), literally: at time t, update the state of
+    time tau = t - n + 1 with G = sum_{i=tau+1}^{min(tau+n, T)} gamma^(i-tau-1) R_i (+ the
+    bootstrap gamma^n V(S_{tau+n}) if tau + n < T), until tau = T - 1."""
+    V = np.zeros(n_states)
+    for ep in episodes:
+        S = [tr[0] for tr in ep] + [ep[-1][3]]
+        Rw = [0.0] + [tr[2] for tr in ep]          # Rw[i] = R_i (S&B's indexing)
+        T, t = len(ep), 0
+        while True:
+            tau = t - n + 1
+            if tau >= 0:
+                G = sum(gamma ** (i - tau - 1) * Rw[i] for i in range(tau + 1, min(tau + n, T) + 1))
+                if tau + n < T:
+                    G += gamma ** n * V[S[tau + n]]
+                V[S[tau]] += alpha * (G - V[S[tau]])
+            if tau == T - 1:
+                break
+            t += 1
+    return V
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8, 50])
+def test_n_step_semi_gradient_td_one_hot_is_tabular_n_step_td(n):
+    """With one-hot features n-step semi-gradient TD is Sutton & Barto's tabular n-step TD
+    (an independent literal implementation above), on episodes of a random MDP with a
+    terminal state, gamma < 1; the dense-matrix path agrees."""
+    mdp = random_mdp(6, 2, np.random.default_rng(3), gamma=0.9, n_terminal=1)
+    pi = np.array([0, 1, 1, 0, 1, 0])
+    eps = collect_episodes(envs.make_env(mdp), pi, n_episodes=30, rng=np.random.default_rng(5))
+    expected = _tabular_n_step_td(eps, 6, n=n, gamma=0.9, alpha=0.2)
+    assert_allclose(fa.n_step_semi_gradient_td(eps, fa.OneHot(6), n=n, gamma=0.9, alpha=0.2),
+                    expected, atol=1e-12)
+    assert_allclose(fa.n_step_semi_gradient_td(eps, np.eye(6), n=n, gamma=0.9, alpha=0.2),
+                    expected, atol=1e-12)
+
+
+def test_n_step_semi_gradient_td_with_n_1_is_td0():
+    """n = 1 is semi-gradient TD(0), with aggregation and with a dense random feature matrix,
+    including a last episode cut by a time limit (it bootstraps)."""
+    batch = approx.walk1000_transitions(20, np.random.default_rng(4))
+    agg = fa.StateAggregation(1, 1001, 20)
+    assert_allclose(fa.n_step_semi_gradient_td(batch, agg, n=1, gamma=1.0, alpha=0.01),
+                    fa.semi_gradient_td0(batch, agg, gamma=1.0, alpha=0.01), atol=1e-12)
+    Phi = np.random.default_rng(0).random((1002, 5))
+    cut = batch._replace(terminated=batch.terminated.copy())
+    cut.terminated[-1] = False                    # the last episode is truncated
+    assert_allclose(fa.n_step_semi_gradient_td(cut, Phi, n=1, gamma=0.95, alpha=0.003),
+                    fa.semi_gradient_td0(cut, Phi, gamma=0.95, alpha=0.003), atol=1e-10)
+
+
+@pytest.mark.parametrize("n", [1, 4, 64])
+def test_n_step_td_runs_equals_one_run_at_a_time(n):
+    """The vectorised version (runs x step sizes) equals the sequential one, learner by
+    learner, on the 1000-state walk (aggregation: fast path) and with dense features; the
+    callback sees every episode."""
+    rng = np.random.default_rng(11)
+    runs = [approx.walk1000_transitions(3, r) for r in rngs(12, 4)]
+    alphas = np.array([0.0, 0.1, 0.4])
+    seen = []
+    for feats in (fa.StateAggregation(1, 1001, 20), rng.random((1002, 3)) * 0.3):
+        W = fa.n_step_semi_gradient_td_runs(runs, feats, n=n, gamma=0.97, alpha=alphas,
+                                            callback=lambda e, W: seen.append(e))
+        assert W.shape[:2] == (3, 4)
+        for k, a in enumerate(alphas):
+            for r, b in enumerate(runs):
+                assert_allclose(W[k, r], fa.n_step_semi_gradient_td(b, feats, n=n, gamma=0.97,
+                                                                    alpha=a), atol=1e-10)
+    assert seen == [0, 1, 2, 0, 1, 2]
+    with pytest.raises(ValueError, match="same number of episodes"):
+        fa.n_step_semi_gradient_td_runs([runs[0], approx.walk1000_transitions(2, rng)],
+                                        fa.StateAggregation(1, 1001, 20), n=2, gamma=1.0,
+                                        alpha=0.1)
+
+
 def test_gradient_mc_and_td_on_the_1000_state_walk():
     """Sutton & Barto figures 9.1 and 9.2 (shortened to 2000 episodes): with 10 groups
     gradient MC (alpha = 1e-3) approaches the mu-weighted group means of v (its

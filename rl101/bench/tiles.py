@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 
 import gymnasium as gym
@@ -109,23 +110,25 @@ def mountain_car_table(n_episodes: int, seeds: list[int], n_vector_runs: int) ->
     lines = [f"Mountain Car, semi-gradient SARSA, 8 tilings, alpha = 0.5/8, epsilon = 0, "
              f"{n_episodes} episodes", "",
              f"| run | mean steps, episodes 91-100 | mean steps, episodes {hi[0] + 1}-{hi[1]} "
-             "| wall s |", "|---|---:|---:|---:|"]
+             "| wall s | CPU s |", "|---|---:|---:|---:|---:|"]
     for seed in seeds:
         env = gym.make("MountainCar-v0", max_episode_steps=100_000)  # lift the 200-step cut
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fa.semi_gradient_sarsa(env, fa.mountain_car_tiles(), n_episodes=n_episodes,
                                      alpha=alpha, rng=np.random.default_rng(seed))
         L = out.history["length"]
         lines.append(f"| Gymnasium env, seed {seed} | {L[lo[0]:lo[1]].mean():.1f} | "
-                     f"{L[hi[0]:hi[1]].mean():.1f} | {time.perf_counter() - t0:.1f} |")
+                     f"{L[hi[0]:hi[1]].mean():.1f} | {time.perf_counter() - t0:.1f} | "
+                     f"{time.process_time() - c0:.1f} |")
     if n_vector_runs:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = fa.mountain_car_sarsa(n_runs=n_vector_runs, n_episodes=n_episodes, alpha=alpha,
                                     rng=np.random.default_rng(0))
         S = res.steps
         lines.append(f"| mean of {n_vector_runs} vectorised runs | "
                      f"{S[:, lo[0]:lo[1]].mean():.1f} | {S[:, hi[0]:hi[1]].mean():.1f} | "
-                     f"{time.perf_counter() - t0:.1f} |")
+                     f"{time.perf_counter() - t0:.1f} | {time.process_time() - c0:.1f} |")
+    lines.append(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return lines
 
 
