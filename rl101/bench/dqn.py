@@ -158,18 +158,19 @@ def frozenlake(seed: int = 0) -> dict:
     """One-hot DQN on FrozenLake 4x4 (not slippery, gamma 0.9): is its greedy policy optimal
     in every non-terminal state (value iteration's Q*), and how long did it take?"""
     env = gym.make("FrozenLake-v1", is_slippery=False)
-    t = time.perf_counter()
+    _warm_up()
+    t, c = time.perf_counter(), time.process_time()
     trained = dqn.dqn(env, n_steps=1500, rng=np.random.default_rng(seed), gamma=0.9, hidden=64,
                       lr=3e-3, batch_size=64, learning_starts=200, train_freq=1,
                       gradient_steps=1, target_update=50, exploration_fraction=0.6,
                       final_epsilon=0.1, buffer_size=5000)
-    seconds = time.perf_counter() - t
+    seconds, cpu = time.perf_counter() - t, time.process_time() - c
     mdp = from_gymnasium(env, gamma=0.9)
     Q_star = dp.q_from_v(mdp, dp.value_iteration(mdp, tol=1e-10).V)
     _, pi = trained.greedy_table(mdp.n_states)
     live = np.flatnonzero(~mdp.terminal)
     optimal = bool(np.all(Q_star[live, pi[live]] >= Q_star[live].max(axis=1) - 1e-9))
-    return {"optimal": optimal, "seconds": seconds}
+    return {"optimal": optimal, "seconds": seconds, "cpu": cpu}
 
 
 def _fmt_steps(runs) -> str:
@@ -234,8 +235,10 @@ def main(argv=None) -> None:
         print("One-hot DQN on FrozenLake 4x4 (is_slippery=False, gamma 0.9, 1,500 steps), "
               "3 seeds")
         print(f"  greedy policy optimal (= value iteration's, up to ties): "
-              f"{sum(r['optimal'] for r in fl)}/3; seconds: "
-              + " ".join(f"{r['seconds']:.1f}" for r in fl), flush=True)
+              f"{sum(r['optimal'] for r in fl)}/3; wall seconds: "
+              + " ".join(f"{r['seconds']:.1f}" for r in fl) + "; CPU seconds: "
+              + " ".join(f"{r['cpu']:.1f}" for r in fl)
+              + f"; load {os.getloadavg()[0]:.1f}", flush=True)
     if args.frozenlake_only:
         return
 
