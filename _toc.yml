@@ -36,6 +36,21 @@ parts:
       - file: book/08-dqn
         sections:
           - file: book/exercises/08-dqn
+  - caption: Policy gradients and actor-critic
+    numbered: true
+    chapters:
+      - file: book/09-policy-gradients
+        sections:
+          - file: book/exercises/09-policy-gradients
+      - file: book/10-actor-critic
+        sections:
+          - file: book/exercises/10-actor-critic
+  - caption: Games and search
+    numbered: true
+    chapters:
+      - file: book/11-alphazero
+        sections:
+          - file: book/exercises/11-alphazero
   - caption: For instructors
     chapters:
       - file: book/instructor-guide

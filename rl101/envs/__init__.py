@@ -2,7 +2,7 @@
 
 MDP factories (the public API contract):
 
-* :func:`little_mdp` -- the first deck's 3-state MDP, ``gamma = 0.9``;
+* :func:`little_mdp` -- the SCOOL deck's 3-state MDP, ``gamma = 0.9``;
 * :func:`dice21` -- "21 with a dice", ``gamma = 1``;
 * :func:`gridworld` -- a gridworld from a preset name (:data:`PRESETS`: ``"book"``,
   ``"maze"``, ``"mouse"``, ``"worked"``, ``"cliff"``) or a text layout.
@@ -29,12 +29,15 @@ id                                    environment
 ``rl101/RandomWalk19-v0``             :func:`random_walk` ``(19)`` (Sutton & Barto 7.1)
 ``rl101/RandomWalk1000-v0``           :func:`~rl101.envs.approx.random_walk_1000`
                                       (Sutton & Barto 9.1)
-``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (first deck's maze,
+``rl101/ShortCorridor-v0``            :func:`short_corridor` (Sutton & Barto 13.1)
+``rl101/WindyGridworld-v0``           :func:`windy_gridworld` (Sutton & Barto 6.5)
+``rl101/MaximizationBias-v0``         :func:`maximization_bias` (Sutton & Barto 6.7)
+``rl101/PerceptualMaze-v0``           :class:`PerceptualMazeEnv` (the SCOOL deck's maze,
                                       4-neighbour perception; not tabular: no ``P``)
 ====================================  =============================================
 
 :data:`ENV_IDS` lists the tabular ones (each has ``env.unwrapped.mdp`` and ``P``);
-:data:`PARTIAL_ENV_IDS` the partially observed ones. The first deck's non-stationary maze
+:data:`PARTIAL_ENV_IDS` the partially observed ones. The SCOOL deck's non-stationary maze
 experiments: :func:`maze_schedule` (an ``episode -> env`` callable for the learners),
 :data:`MAZE_VARIANTS`, :func:`maze_mdp` (the fully observed maze), :class:`EnvSchedule`.
 
@@ -48,6 +51,7 @@ from __future__ import annotations
 import gymnasium
 
 from rl101.envs.classic import ROLL, STOP, Dice21Env, LittleMDPEnv, dice21, little_mdp
+from rl101.envs.corridor import CORRIDOR_FEATURES, ShortCorridorEnv, corridor_value, short_corridor
 from rl101.envs.gridworld import (
     ACTION_NAMES,
     ACTIONS,
@@ -85,9 +89,18 @@ from rl101.envs.maze import (
 )
 from rl101.envs.tabular import TabularEnv, make_env, transition_table
 from rl101.envs.walks import RandomWalkEnv, random_walk, random_walk_values
+from rl101.envs import games  # noqa: E402  (chapter 11; registers rl101/TicTacToe-v0, ConnectFour-v0)
+from rl101.envs.windy import (
+    WINDY_WIND,
+    MaximizationBiasEnv,
+    WindyGridworldEnv,
+    maximization_bias,
+    windy_gridworld,
+)
 
 __all__ = [
     "ACTIONS",
+    "CORRIDOR_FEATURES",
     "ACTION_NAMES",
     "ARROWS",
     "CLIFF",
@@ -111,27 +124,35 @@ __all__ = [
     "UP",
     "WALL",
     "WEST",
+    "WINDY_WIND",
     "Dice21Env",
     "EnvSchedule",
     "GridMDP",
     "GridPreset",
     "GridWorldEnv",
     "LittleMDPEnv",
+    "MaximizationBiasEnv",
     "PerceptualMazeEnv",
     "RandomWalkEnv",
+    "ShortCorridorEnv",
     "TabularEnv",
+    "WindyGridworldEnv",
     "dice21",
     "grid_values_to_array",
     "gridworld",
     "little_mdp",
     "make_env",
+    "maximization_bias",
     "maze_layout",
     "maze_mdp",
     "maze_schedule",
+    "corridor_value",
     "policy_arrows",
     "random_walk",
     "random_walk_values",
+    "short_corridor",
     "transition_table",
+    "windy_gridworld",
 ]
 
 _GRID = "rl101.envs.gridworld:GridWorldEnv"
@@ -166,6 +187,13 @@ ENV_IDS: dict[str, dict] = {
         "entry_point": "rl101.envs.walks:RandomWalkEnv", "kwargs": {"n": 19},
     },
     "rl101/RandomWalk1000-v0": {"entry_point": "rl101.envs.approx:RandomWalk1000Env"},
+    "rl101/ShortCorridor-v0": {
+        "entry_point": "rl101.envs.corridor:ShortCorridorEnv", "max_episode_steps": 1000,
+    },
+    "rl101/WindyGridworld-v0": {
+        "entry_point": "rl101.envs.windy:WindyGridworldEnv", "max_episode_steps": 10_000,
+    },
+    "rl101/MaximizationBias-v0": {"entry_point": "rl101.envs.windy:MaximizationBiasEnv"},
 }
 
 #: Registered environments that are not tabular MDPs (no ``mdp``, no ``P`` table).
