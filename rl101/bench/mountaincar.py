@@ -1,4 +1,4 @@
-"""The first deck's MountainCar experiment: DQN with 32, 64 and 128 hidden units against
+"""The SCOOL deck's MountainCar experiment: DQN with 32, 64 and 128 hidden units against
 tabular Q-learning on a discretised state space.
 
 Run ``python -m rl101.bench.mountaincar`` (``--seeds 3``, ``--budget 120000`` environment
