@@ -149,6 +149,9 @@ def test_grades_on_the_cluster(graded, course):
         assert (course / "course" / "autograded" / s / ASSIGNMENT / f"{ASSIGNMENT}.ipynb").exists()
         html = (course / "course" / "feedback" / s / ASSIGNMENT / f"{ASSIGNMENT}.html")
         assert html.exists() and "BEGIN HIDDEN TESTS" not in html.read_text()
+        # each student's own feedback (the shard makes it in a thread beside the next student)
+        head = f"(Score: {round(float(by[s].score), 2)} / {round(float(full), 2)})"
+        assert head in html.read_text(), (s, head)
 
 
 def test_a_killed_worker_loses_nothing_and_counts_nothing_twice(graded, course):

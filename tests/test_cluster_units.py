@@ -90,3 +90,27 @@ def test_a_stuck_or_dying_grading_process_costs_only_its_submission(tmp_path, mo
     else:
         assert isinstance(stuck[1], grader.Result) and regraded == ["stuck"]
     assert not grader._LIVE
+
+
+def test_only_the_slots_scratch_gradebooks_skip_fsync(tmp_path):
+    """The worker's private gradebooks run with synchronous=OFF (nbgrader commits dozens of
+    times per notebook); any other SQLite database in the process keeps SQLite's default."""
+    from sqlalchemy import create_engine, text
+
+    from rl101.instructor.cluster import _fast_private_gradebooks
+
+    base = tmp_path / "rl101-grader"
+    (base / "slot-0" / "course").mkdir(parents=True)
+    (tmp_path / "course").mkdir()
+    _fast_private_gradebooks(base)
+
+    def synchronous(db):
+        engine = create_engine(f"sqlite:///{db}")
+        try:
+            with engine.connect() as con:
+                return con.execute(text("PRAGMA synchronous")).scalar()
+        finally:
+            engine.dispose()
+
+    assert synchronous(base / "slot-0" / "course" / "gradebook.db") == 0
+    assert synchronous(tmp_path / "course" / "gradebook.db") == 2  # FULL, the real gradebook

@@ -17,7 +17,10 @@ How a class is graded:
    slot into a private SQLite gradebook, then, **in its own Python process**, nbgrader's
    ``Autograde`` and ``GenerateFeedback`` converters for each student of the shard. nbgrader's
    start-up (imports, config, exporters) is paid once per shard instead of once per
-   submission. Student code still runs in the course's kernel, i.e. the bubblewrap sandbox
+   submission. A student's feedback is made in a thread while the next student's kernel
+   starts and runs (the grading process mostly waits on the kernel then), with one HTML
+   exporter per shard, and the slot's scratch gradebook commits without fsync
+   (:func:`_fast_private_gradebooks`). Student code still runs in the course's kernel, i.e. the bubblewrap sandbox
    that ``nbgrader_config.py`` names (``Execute.kernel_name``), with its time and memory limits
    and :class:`~rl101.instructor.nbgrader_ext.ResilientExecute`.
 4. The worker returns, per student, the autograded files, the feedback HTML and the scores it
@@ -43,12 +46,14 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import logging
 import os
 import shutil
 import tempfile
 import threading
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from nbgrader.preprocessors import NbGraderPreprocessor
@@ -244,7 +249,45 @@ def _prepare(course: Path, common: dict) -> tuple[object, bool]:
             raise RuntimeError("generate_assignment failed on the worker:\n"
                                + res.get("error", "") + res.get("log", ""))
         marker.write_text(tag)
+    # WAL: the feedback thread reads the private gradebook while the next student's autograde
+    # writes it; with WAL neither waits for the other (the setting stays in the file)
+    import sqlite3
+
+    with contextlib.closing(sqlite3.connect(course / "gradebook.db")) as db:
+        db.execute("PRAGMA journal_mode=WAL")
+    _fast_private_gradebooks(course.parent.parent)
     return cfg, fresh
+
+
+_FAST_UNDER: set[str] = set()
+
+
+def _fast_private_gradebooks(base: Path) -> None:
+    """No fsync for the slots' private gradebooks under ``base`` (``PRAGMA synchronous=OFF``
+    on every SQLite connection nbgrader opens to them in this process).
+
+    nbgrader commits dozens of times per notebook; on this machine's disk a commit with
+    SQLite's defaults costs ~20 ms (0.5 s per notebook). A slot's gradebook is scratch: the
+    scores are read back from it and sent to the client, which alone writes the real gradebook
+    (with its durable defaults); after a crash the slot is prepared again.
+    """
+    import sqlite3
+
+    from sqlalchemy import event
+    from sqlalchemy.pool import Pool
+
+    root = os.path.realpath(base)
+    if not _FAST_UNDER:
+        def on_connect(dbapi_connection, _record) -> None:
+            if not isinstance(dbapi_connection, sqlite3.Connection):
+                return
+            rows = dbapi_connection.execute("PRAGMA database_list").fetchall()
+            path = os.path.realpath(rows[0][2]) if rows and rows[0][2] else ""
+            if any(path.startswith(r + os.sep) for r in _FAST_UNDER):
+                dbapi_connection.execute("PRAGMA synchronous=OFF")
+
+        event.listen(Pool, "connect", on_connect)
+    _FAST_UNDER.add(root)
 
 
 def _cpu() -> tuple[float, float]:
@@ -265,7 +308,7 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
     ``submissions``: student -> {path: bytes} of ``submitted/<student>/<assignment>/``, graded
     in sorted order; ``on_result(student, record)`` is called as each one is done.
     """
-    from nbgrader.converters import Autograde, GenerateFeedback
+    from nbgrader.converters import Autograde
 
     where = f"{os.uname().nodename}:{os.getpid()}"
     with contextlib.suppress(Exception):
@@ -279,46 +322,126 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
     base = Path(tempfile.gettempdir()) / f"rl101-grader-{os.getuid()}"
     t_shard = time.perf_counter()
     out = {"worker": where, "pid": os.getpid(), "students": {}}
-    with _PROCESS_LOCK, _slot(base, _source_tag(common)) as slot:
+    want_feedback = common.get("feedback", True)
+    with _PROCESS_LOCK, _slot(base, _source_tag(common)) as slot, \
+            ThreadPoolExecutor(1, thread_name_prefix="rl101-feedback") as pool:
         course = slot / "course"
         t0 = time.perf_counter()
         cfg, fresh = _prepare(course, common)
         out["setup_seconds"] = time.perf_counter() - t0
         out["fresh_slot"] = fresh
-        for student, files in sorted(submissions.items()):
-            t0 = time.perf_counter()
-            cpu0 = _cpu()
-            write_tree(course / "submitted" / student / assignment, files)
-            _Clock.marks = {}
-            res = _run(Autograde, cfg, course, assignment, student, force=True,
-                       create_student=True)
-            t1 = time.perf_counter()
-            marks = dict(_Clock.marks)
-            fb_ok = True
-            if common.get("feedback", True) and res["success"]:
-                fb = _run(GenerateFeedback, cfg, course, assignment, student, force=True)
-                fb_ok = fb["success"]
-            t2 = time.perf_counter()
-            cpu1 = _cpu()
-            execute = marks.get("end", t1) - marks.get("start", t1)
-            out["students"][student] = {
-                "success": bool(res["success"]),
-                "log": (res.get("error") or "")[-1500:] + (res.get("log") or "")[-1500:],
-                "feedback_ok": fb_ok,
-                "autograded": read_tree(course / "autograded" / student / assignment),
-                "feedback": read_tree(course / "feedback" / student / assignment),
-                "scores": _scores(course, assignment, student),
-                "timing": {"total": t2 - t0, "autograde": t1 - t0, "feedback": t2 - t1,
-                           "execute": execute, "cells": marks.get("cells", 0.0),
-                           "kernel": max(0.0, execute - marks.get("cells", 0.0)),
-                           "cpu_grader": cpu1[0] - cpu0[0], "cpu_kernel": cpu1[1] - cpu0[1]},
-            }
+        # nbgrader's converters chdir() to the course root and back: staying there for the whole
+        # shard makes those chdirs no-ops, so that the feedback thread and the next student's
+        # autograde cannot pull the working directory from under each other.
+        cwd = os.getcwd()
+        os.chdir(course)
+        pending = None   # (student, record, feedback future) of the previous student
+
+        def finish(item) -> None:
+            student, rec, fut = item
+            t_fb = 0.0
+            if fut is not None:
+                fb_ok, t_fb = fut.result()
+                rec["feedback_ok"] = fb_ok
+            rec["timing"]["feedback"] = t_fb
+            rec["feedback"] = read_tree(course / "feedback" / student / assignment)
             for sub in ("submitted", "autograded", "feedback"):
                 shutil.rmtree(course / sub / student, ignore_errors=True)
+            out["students"][student] = rec
             if on_result is not None:
-                on_result(student, out["students"][student])
+                on_result(student, rec)
+
+        try:
+            for student, files in sorted(submissions.items()):
+                t0 = time.perf_counter()
+                cpu0 = _cpu()
+                write_tree(course / "submitted" / student / assignment, files)
+                _Clock.marks = {}
+                res = _run(Autograde, cfg, course, assignment, student, force=True,
+                           create_student=True)
+                t1 = time.perf_counter()
+                cpu1 = _cpu()
+                marks = dict(_Clock.marks)
+                execute = marks.get("end", t1) - marks.get("start", t1)
+                rec = {
+                    "success": bool(res["success"]),
+                    "log": (res.get("error") or "")[-1500:] + (res.get("log") or "")[-1500:],
+                    "feedback_ok": True,
+                    "autograded": read_tree(course / "autograded" / student / assignment),
+                    "scores": _scores(course, assignment, student),
+                    "timing": {"total": t1 - t0, "autograde": t1 - t0, "execute": execute,
+                               "cells": marks.get("cells", 0.0),
+                               "kernel": max(0.0, execute - marks.get("cells", 0.0)),
+                               "cpu_grader": cpu1[0] - cpu0[0],
+                               "cpu_kernel": cpu1[1] - cpu0[1]},
+                }
+                if pending is not None:
+                    finish(pending)
+                # this student's feedback runs in a thread while the next student's kernel
+                # starts and executes (the grader process mostly waits on the kernel then)
+                fut = (pool.submit(_feedback, cfg, course, assignment, student)
+                       if want_feedback and res["success"] else None)
+                pending = (student, rec, fut)
+            if pending is not None:
+                finish(pending)
+        finally:
+            os.chdir(cwd)
     out["seconds"] = time.perf_counter() - t_shard
     return out
+
+
+_FEEDBACK_LOG = logging.getLogger("rl101.instructor.feedback")
+_FEEDBACK_LOG.propagate = False
+
+
+class _Feedback:
+    """nbgrader's ``GenerateFeedback`` with one HTML exporter per process and config: the
+    feedback template is compiled once per shard instead of once per student (nbconvert
+    exporters are made to convert many notebooks; nbgrader builds a new one per run)."""
+
+    _exporters: dict = {}
+
+    @classmethod
+    def app(cls, cfg, coursedir):
+        from nbgrader.converters import GenerateFeedback
+
+        class Shared(GenerateFeedback):
+            def start(self) -> None:
+                key = id(cfg)
+                kept = cls._exporters.get(key)
+                if kept is None or kept[0] is not cfg:
+                    cls._exporters.clear()
+                    exporter = self.exporter_class(parent=self, config=self.config)
+                    for pp in self.preprocessors:
+                        exporter.register_preprocessor(pp)
+                    kept = cls._exporters[key] = (cfg, exporter)
+                self.init_notebooks()
+                from nbconvert.writers import FilesWriter
+
+                self.writer = FilesWriter(parent=self, config=self.config)
+                self.exporter = kept[1]
+                currdir = os.getcwd()
+                os.chdir(self.coursedir.root)
+                try:
+                    self.convert_notebooks()
+                finally:
+                    os.chdir(currdir)
+
+        return Shared(coursedir=coursedir, config=cfg, log=_FEEDBACK_LOG)
+
+
+def _feedback(cfg, course: Path, assignment: str, student: str) -> tuple[bool, float]:
+    """Generate one student's feedback (in the shard's feedback thread): (success, seconds)."""
+    from nbgrader.coursedir import CourseDirectory
+    from nbgrader.utils import capture_log
+
+    t = time.perf_counter()
+    coursedir = CourseDirectory(config=cfg)
+    coursedir.assignment_id, coursedir.student_id = assignment, student
+    app = _Feedback.app(cfg, coursedir)
+    app.force = True
+    res = capture_log(app)
+    return bool(res["success"]), time.perf_counter() - t
 
 
 def _main_shard(job_file: Path, out_dir: Path) -> int:
