@@ -55,7 +55,14 @@ import torch
 from torch import nn
 
 from rl101 import _checks
-from rl101.dqn import HISTORY_DTYPE, _encoder, _generator, evaluate, polyak_update, torch_threads
+from rl101.dqn import (
+    HISTORY_DTYPE,
+    evaluate,
+    observation_encoder,
+    polyak_update,
+    torch_generator,
+    torch_threads,
+)
 
 __all__ = [
     "HISTORY_DTYPE",
@@ -468,10 +475,10 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
     n_episodes = _checks.check_positive_int(n_episodes, "n_episodes")
     gamma = _checks.check_unit(gamma, "gamma")
     K = _checks.check_positive_int(episodes_per_update, "episodes_per_update")
-    encode, obs_dim = _encoder(env.observation_space)
+    encode, obs_dim = observation_encoder(env.observation_space)
     n_actions = int(env.action_space.n)
     with torch_threads(threads):
-        g = _generator(rng)
+        g = torch_generator(rng)
         actor = MLP(obs_dim, n_actions, hidden, out_gain=0.01, generator=g)
         critic = MLP(obs_dim, 1, hidden, generator=g)
         opt_a = torch.optim.Adam(actor.parameters(), lr=lr_actor)
@@ -679,12 +686,12 @@ def _on_policy(algo, env, *, n_steps, rng, n_envs, rollout, gamma, lam, lr, anne
     mb = B if batch_size is None else min(_checks.check_positive_int(batch_size, "batch_size"), B)
     if callback is not None and not callable(callback):
         raise ValueError(f"callback must be callable; got {callback!r}")
-    encode, obs_dim = _encoder(env.observation_space)
+    encode, obs_dim = observation_encoder(env.observation_space)
     n_actions = int(env.action_space.n)
     n_updates = max(1, n_steps // B)
 
     with torch_threads(threads):
-        g = _generator(rng)
+        g = torch_generator(rng)
         actor = MLP(obs_dim, n_actions, hidden, orthogonal=orthogonal_init, out_gain=0.01,
                     generator=g)
         critic = MLP(obs_dim, 1, hidden, orthogonal=orthogonal_init, out_gain=1.0, generator=g)
@@ -992,14 +999,14 @@ def sac(
     for name, v in (("batch_size", batch_size), ("buffer_size", buffer_size),
                     ("gradient_steps", gradient_steps), ("callback_every", callback_every)):
         _checks.check_positive_int(v, name)
-    encode, obs_dim = _encoder(env.observation_space)
+    encode, obs_dim = observation_encoder(env.observation_space)
     space = env.action_space
     act_dim = int(np.prod(space.shape))
     low, high = space.low.reshape(act_dim), space.high.reshape(act_dim)
     H_target = -float(act_dim) if target_entropy is None else float(target_entropy)
 
     with torch_threads(threads):
-        g = _generator(rng)
+        g = torch_generator(rng)
         actor = SquashedGaussianActor(obs_dim, act_dim, low, high, hidden, generator=g)
         critics = nn.ModuleList([MLP(obs_dim + act_dim, 1, hidden, activation="relu",
                                      orthogonal=False, generator=g) for _ in range(2)])

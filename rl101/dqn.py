@@ -63,8 +63,10 @@ __all__ = [
     "evaluate",
     "hard_update",
     "maximization_bias",
+    "observation_encoder",
     "polyak_update",
     "q_values",
+    "torch_generator",
     "torch_threads",
 ]
 
@@ -96,8 +98,10 @@ def torch_threads(n: int | None = 1) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
-def _generator(rng: np.random.Generator) -> torch.Generator:
-    """A torch generator seeded from ``rng`` (never the global ``torch.manual_seed``)."""
+def torch_generator(rng: np.random.Generator) -> torch.Generator:
+    """A torch generator seeded from ``rng`` (never the global ``torch.manual_seed``); every
+    torch learner of the course (chapters 8-10) draws its initial weights and minibatches from
+    one."""
     g = torch.Generator()
     g.manual_seed(int(rng.integers(2**63)))
     return g
@@ -451,8 +455,9 @@ class OneHot(gym.ObservationWrapper):
         return x
 
 
-def _encoder(space) -> tuple[Callable[[Any], np.ndarray], int]:
-    """obs -> float32 vector, and its length, for a Box or a Discrete space."""
+def observation_encoder(space) -> tuple[Callable[[Any], np.ndarray], int]:
+    """obs -> float32 vector, and its length, for a Box (flattened) or a Discrete space (one-hot);
+    shared by the DQN, policy-gradient and actor-critic learners."""
     if isinstance(space, gym.spaces.Discrete):
         n, start = int(space.n), int(space.start)
 
@@ -683,11 +688,11 @@ def dqn(
     if callback is not None and not callable(callback):
         raise ValueError(f"callback must be callable; got {callback!r}")
     n_actions = int(env.action_space.n)
-    encode, obs_dim = _encoder(env.observation_space)
+    encode, obs_dim = observation_encoder(env.observation_space)
 
     with torch_threads(threads):
         # -- the networks: theta, and theta^- = theta (a copy) -------------------------------
-        q_net = QNetwork(obs_dim, n_actions, hidden, generator=_generator(rng))
+        q_net = QNetwork(obs_dim, n_actions, hidden, generator=torch_generator(rng))
         target_net = copy.deepcopy(q_net)
         for p in target_net.parameters():
             p.requires_grad_(False)

@@ -50,10 +50,9 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import nn
 
 from rl101 import _checks
-from rl101.dqn import HISTORY_DTYPE, QNetwork, _encoder, _generator, torch_threads
+from rl101.dqn import HISTORY_DTYPE, QNetwork, observation_encoder, torch_generator, torch_threads
 
 __all__ = [
     "HISTORY_DTYPE",
@@ -631,10 +630,10 @@ def reinforce(
         raise ValueError(f"reinforce: beta must be non-negative; got {beta}")
     budget = None if max_steps is None else _checks.check_positive_int(max_steps, "max_steps")
     _checks.check_callable(callback, "callback", "reinforce")
-    encode, obs_dim = _encoder(env.observation_space)
+    encode, obs_dim = observation_encoder(env.observation_space)
 
     with torch_threads(threads):
-        gen = _generator(rng)
+        gen = torch_generator(rng)
         policy_net = QNetwork(obs_dim, n_actions, hidden, generator=gen)
         value_net = QNetwork(obs_dim, 1, hidden, generator=gen) if baseline else None
         opt = torch.optim.Adam(policy_net.parameters(), lr=lr)

@@ -20,9 +20,9 @@ How a class is graded:
    submission. A student's feedback is made in a thread while the next student's kernel
    starts and runs (the grading process mostly waits on the kernel then), with one HTML
    exporter per shard, and the slot's scratch gradebook commits without fsync
-   (:func:`_fast_private_gradebooks`). Student code still runs in the course's kernel, i.e. the bubblewrap sandbox
-   that ``nbgrader_config.py`` names (``Execute.kernel_name``), with its time and memory limits
-   and :class:`~rl101.instructor.nbgrader_ext.ResilientExecute`.
+   (:func:`_fast_private_gradebooks`). Student code still runs in the course's kernel, i.e.
+   the bubblewrap sandbox that ``nbgrader_config.py`` names (``Execute.kernel_name``), with
+   its time and memory limits and :class:`~rl101.instructor.nbgrader_ext.ResilientExecute`.
 4. The worker returns, per student, the autograded files, the feedback HTML and the scores it
    read from its private gradebook (auto scores, comments, late penalty, timestamp).
 5. **Only the client writes the real gradebook** (SQLite or PostgreSQL), from those scores,
