@@ -20,7 +20,11 @@ steps per run, ``--widths 32 64 128``; ``--out FILE`` appends one JSON line per 
   with the same: 17 successful episodes; 10 x 10, alpha 0.2, gamma 1, epsilon 0: 33;
   15 x 15 and 20 x 20 with that: 9 and 0).
 
-Both see the same number of environment steps. The table gives, per learner and over the
+``--sb3 256`` adds Stable-Baselines3's DQN (a dev-only peer) with the same settings and
+the given widths (the zoo's own network is 256 x 256): whether a result is the setting's or
+rl101's.
+
+All see the same number of environment steps. The table gives, per learner and over the
 seeds: the training episodes that reached the flag (in all, and in the last quarter of the
 budget), the mean steps per episode over that last quarter, the first step of a successful
 episode, the greedy policy's successes and mean steps over 10 evaluation episodes at the end,
@@ -39,8 +43,8 @@ import numpy as np
 
 from rl101 import control, dqn
 
-__all__ = ["ZOO_MOUNTAINCAR", "Discretise", "main", "run_dqn", "run_tabular", "summary",
-           "table"]
+__all__ = ["ZOO_MOUNTAINCAR", "Discretise", "main", "run_dqn", "run_sb3", "run_tabular",
+           "summary", "table"]
 
 #: RL Baselines3 Zoo, hyperparams/dqn.yml, MountainCar-v0 (its net_arch [256, 256] replaced
 #: by the widths of the experiment)
@@ -94,6 +98,43 @@ def run_dqn(width: int, seed: int, budget: int, **overrides) -> dict:
     h = trained.history
     greedy = _greedy(gym.make("MountainCar-v0"), trained.act, 10_000 + seed)
     return {**summary(h["length"], h["terminated"], h["step"], budget),
+            "greedy_successes": int(np.sum(greedy < 200)),
+            "greedy_mean_steps": float(greedy.mean()),
+            "cpu": cpu, "seconds": wall, "load_start": load, "load_end": os.getloadavg()[0]}
+
+
+def run_sb3(width: int, seed: int, budget: int, gradient_steps: int = 8) -> dict:
+    """One run of Stable-Baselines3's DQN (a dev-only peer) with the same zoo settings and two
+    hidden layers of ``width`` units (the zoo's own: 256), on the same seed and budget: it tells
+    whether what rl101's DQN does here is the setting's doing or rl101's."""
+    import torch
+    from stable_baselines3 import DQN
+
+    z = ZOO_MOUNTAINCAR
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        t, c = time.perf_counter(), time.process_time()
+        load = os.getloadavg()[0]
+        env = gym.wrappers.RecordEpisodeStatistics(gym.make("MountainCar-v0"),
+                                                    buffer_length=10**6)
+        model = DQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                    learning_rate=z["lr"], batch_size=z["batch_size"],
+                    buffer_size=z["buffer_size"], learning_starts=z["learning_starts"],
+                    gamma=z["gamma"], target_update_interval=z["target_update"],
+                    train_freq=z["train_freq"], gradient_steps=gradient_steps,
+                    exploration_fraction=z["exploration_fraction"],
+                    exploration_final_eps=z["final_epsilon"],
+                    policy_kwargs=dict(net_arch=[width, width]))
+        model.learn(total_timesteps=budget)
+        cpu, wall = time.process_time() - c, time.perf_counter() - t
+    finally:
+        torch.set_num_threads(before)
+    lengths = np.asarray(env.length_queue, dtype=np.int64)   # every finished training episode
+    ends = np.cumsum(lengths)
+    greedy = _greedy(gym.make("MountainCar-v0"),
+                     lambda obs: int(model.predict(obs, deterministic=True)[0]), 10_000 + seed)
+    return {**summary(lengths, lengths < 200, ends, budget),
             "greedy_successes": int(np.sum(greedy < 200)),
             "greedy_mean_steps": float(greedy.mean()),
             "cpu": cpu, "seconds": wall, "load_start": load, "load_end": os.getloadavg()[0]}
@@ -167,6 +208,8 @@ def main(argv=None) -> None:
     parser.add_argument("--gradient-steps", type=int, default=ZOO_MOUNTAINCAR["gradient_steps"],
                         help="DQN's gradient steps every 16 environment steps (the zoo: 8)")
     parser.add_argument("--no-tabular", action="store_true")
+    parser.add_argument("--sb3", type=int, nargs="*", default=[], metavar="WIDTH",
+                        help="also Stable-Baselines3's DQN with these widths (the zoo's: 256)")
     parser.add_argument("--out", help="append one JSON line per run to this file")
     parser.add_argument("--report", help="print the table of a file written by --out, and stop")
     args = parser.parse_args(argv)
@@ -182,6 +225,9 @@ def main(argv=None) -> None:
         jobs += [(f"DQN-{w}", lambda s, w=w: run_dqn(w, s, args.budget,
                                                        gradient_steps=args.gradient_steps))
                  for w in args.widths]
+        jobs += [(f"SB3 DQN-{w}", lambda s, w=w: run_sb3(w, s, args.budget,
+                                                           gradient_steps=args.gradient_steps))
+                 for w in args.sb3]
         for name, fn in jobs:
             r = {"learner": name, "seed": seed, "budget": args.budget,
                  "gradient_steps": args.gradient_steps, **fn(seed)}
