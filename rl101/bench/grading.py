@@ -260,14 +260,16 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
         write = statistics.mean(client_writes)
         out += ["", f"Shard path, per executed notebook (mean of {len(t)}, every mode but "
                 "the old one): "
-                f"own cell execution {mean['cells']:.2f} s; overhead "
+                f"own cell execution {mean['cells']:.2f} s; overhead in the grading loop "
                 f"{mean['total'] - mean['cells']:.2f} s = kernel start + stop in the sandbox "
                 f"{mean['kernel']:.2f} s + nbgrader autograde besides execution "
-                f"{mean['autograde'] - mean['execute']:.2f} s + feedback "
-                f"{mean['feedback']:.2f} s; the client's write (files + one gradebook "
-                f"transaction) {write:.3f} s, serial on the client. CPU time (load-independent):"
-                f" {mean['cpu_grader']:.2f} s in the worker process (nbgrader besides execution, "
-                "feedback; the sandboxed kernel's own CPU is not visible from there)."]
+                f"{mean['autograde'] - mean['execute']:.2f} s; feedback "
+                f"{mean['feedback']:.2f} s, in a thread beside the next notebook (what it does "
+                "not hide shows in the table's wall-clock overhead); the client's write (files + "
+                f"one gradebook transaction) {write:.3f} s, serial on the client. CPU time "
+                f"(load-independent): {mean['cpu_grader']:.2f} s in the worker process per "
+                "notebook (nbgrader besides execution, and the feedback thread; the sandboxed "
+                "kernel's own CPU is not visible from there)."]
         ks, ks_cpu = kernel_start_seconds(root)
         ns = nbgrader_start_seconds(root)
         out += [f"Reference: sandboxed kernel start + one statement + stop {ks:.2f} s wall, "
