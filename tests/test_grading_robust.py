@@ -139,3 +139,35 @@ def test_regrading_is_idempotent(batch):
     nb = nbformat.read(batch["root"] / "course" / "submitted" / "good1" / ASSIGNMENT
                        / f"{ASSIGNMENT}.ipynb", 4)
     assert nb.cells, "the submission itself is never modified"
+
+
+def test_a_submission_past_its_wall_clock_limit_is_the_one_reported(tmp_path):
+    """In one grading process (a shard), a good submission, then one that sleeps past the
+    per-submission limit, then another good one: the sleeper alone is stopped and reported;
+    the one before it (whose feedback runs in a thread while the sleeper's kernel starts) is
+    neither held back by it nor blamed for it, and the one after it is graded in a new
+    process."""
+    from rl101.instructor.grader import grade
+    from rl101.instructor.pipeline import generate_release
+
+    root = make_workspace(tmp_path / "ws", book=False)
+    generate_release(root, [ASSIGNMENT])
+    full = solved_notebook(root, ASSIGNMENT)
+    submit(root, ASSIGNMENT, "a-good", full)
+    submit(root, ASSIGNMENT, "b-sleeps", _with_code(root, "import time\ntime.sleep(600)"))
+    submit(root, ASSIGNMENT, "c-good", full)
+    old = os.environ.get("RL101_CELL_TIMEOUT")
+    os.environ["RL101_CELL_TIMEOUT"] = "300"   # the cell limit is not what stops it
+    try:
+        run = {r.student: r for r in grade(ASSIGNMENT, root=root, jobs=1, timeout=20,
+                                           progress=False)}
+    finally:
+        if old is None:
+            os.environ.pop("RL101_CELL_TIMEOUT", None)
+        else:
+            os.environ["RL101_CELL_TIMEOUT"] = old
+    for s in ("a-good", "c-good"):
+        assert not run[s].problems and run[s].score == run[s].max_score > 0, run[s]
+        html = root / "course" / "feedback" / s / ASSIGNMENT / f"{ASSIGNMENT}.html"
+        assert html.exists(), s
+    assert any("TimeoutExpired" in p for p in run["b-sleeps"].problems), run["b-sleeps"]

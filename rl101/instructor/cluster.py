@@ -335,14 +335,15 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
         # autograde cannot pull the working directory from under each other.
         cwd = os.getcwd()
         os.chdir(course)
-        pending = None   # (student, record, feedback future) of the previous student
+        done = []   # one future per student, in order (a single feedback thread: FIFO)
 
-        def finish(item) -> None:
-            student, rec, fut = item
+        def finish(student: str, rec: dict, with_feedback: bool) -> None:
+            # in the feedback thread: this student's feedback, then its record goes out at
+            # once (not after the next student's autograde: a next notebook that hangs until
+            # the per-submission timeout must not hold back, or be blamed on, this one)
             t_fb = 0.0
-            if fut is not None:
-                fb_ok, t_fb = fut.result()
-                rec["feedback_ok"] = fb_ok
+            if with_feedback:
+                rec["feedback_ok"], t_fb = _feedback(cfg, course, assignment, student)
             rec["timing"]["feedback"] = t_fb
             rec["feedback"] = read_tree(course / "feedback" / student / assignment)
             for sub in ("submitted", "autograded", "feedback"):
@@ -375,16 +376,17 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
                                "cpu_grader": cpu1[0] - cpu0[0],
                                "cpu_kernel": cpu1[1] - cpu0[1]},
                 }
-                if pending is not None:
-                    finish(pending)
-                # this student's feedback runs in a thread while the next student's kernel
-                # starts and executes (the grader process mostly waits on the kernel then)
-                fut = (pool.submit(_feedback, cfg, course, assignment, student)
-                       if want_feedback and res["success"] else None)
-                pending = (student, rec, fut)
-            if pending is not None:
-                finish(pending)
+                for fut in done:   # a failure in the feedback thread stops the shard
+                    if fut.done():
+                        fut.result()
+                # the feedback runs while the next student's kernel starts and executes (the
+                # grading process mostly waits on the kernel then)
+                done.append(pool.submit(finish, student, rec, want_feedback and res["success"]))
+            for fut in done:
+                fut.result()
         finally:
+            # queued records still go out (the executor waits for them), then back to cwd
+            pool.shutdown(wait=True)
             os.chdir(cwd)
     out["seconds"] = time.perf_counter() - t_shard
     return out
