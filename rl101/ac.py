@@ -1067,12 +1067,16 @@ def sac(
                     opt_q.zero_grad()
                     loss_q.backward()
                     opt_q.step()
-                    # -- actor: maximise min Q + alpha H (only the actor's parameters step)
+                    # -- actor: maximise min Q + alpha H (only the actor's parameters step;
+                    # the critics pass the gradient through but get none: frozen meanwhile,
+                    # which skips their weight gradients, a third of this backward pass)
                     a_new, logp = actor.sample(X, torch.randn(X.shape[0], act_dim, generator=g))
+                    critics.requires_grad_(False)
                     q1p, q2p = Q(critics, X, a_new)
                     loss_a = (alpha_v * logp - torch.min(q1p, q2p)).mean()
                     opt_a.zero_grad()
                     loss_a.backward()
+                    critics.requires_grad_(True)
                     opt_a.step()
                     # -- temperature: push the entropy towards the target
                     if alpha is None:
