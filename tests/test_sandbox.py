@@ -446,6 +446,56 @@ def test_processes_die_with_the_kernel(kernels, course):
     assert leftovers() == []
 
 
+GRADER_THAT_DIES = r"""
+import sys
+from jupyter_client.manager import start_new_kernel
+km, kc = start_new_kernel(kernel_name=sys.argv[1], cwd=sys.argv[2], startup_timeout=60)
+kc.execute_interactive("import subprocess; subprocess.Popen(['sleep', '%s'])" % sys.argv[3],
+                       timeout=30, output_hook=lambda msg: None)
+print("ready", flush=True)
+sys.stdin.read()   # wait to be killed
+"""
+
+
+def test_a_killed_grader_does_not_leave_its_kernel_running(kernels, course, tmp_path):
+    """SIGKILL the process that started a sandboxed kernel (a Dask worker taken down mid-shard,
+    the OOM killer): the launcher notices within seconds and the sandbox goes with it."""
+    import signal
+    import subprocess
+    import sys
+
+    marker = "987456"
+    script = tmp_path / "grader.py"
+    script.write_text(GRADER_THAT_DIES)
+    grader = subprocess.Popen([sys.executable, str(script), kernels,
+                               str(course / "autograded" / "alice" / "ps1"), marker],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def running(word):
+        found = []
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if word.encode() in cmd:
+                found.append(pid)
+        return found
+
+    try:
+        assert grader.stdout.readline().strip() == "ready"
+        assert running(marker), "the kernel's child did not start"
+        grader.send_signal(signal.SIGKILL)
+        grader.wait(10)
+        deadline = time.monotonic() + 10
+        while running(marker) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert running(marker) == [], "the sandboxed kernel outlived its grader"
+    finally:
+        if grader.poll() is None:
+            grader.kill()
+
+
 # ---------------------------------------------------------------------------------------------
 # the real thing: nbgrader autograde with the course configuration
 # ---------------------------------------------------------------------------------------------

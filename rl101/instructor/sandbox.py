@@ -474,8 +474,9 @@ def _sandbox_env(policy: Policy) -> dict[str, str]:
                 "HYPOTHESIS_STORAGE_DIRECTORY": f"{home}/.hypothesis",
                 "PYTHONDONTWRITEBYTECODE": "1", "RL101_SANDBOXED": "1",
                 # ipykernel watches JPY_PARENT_PID; the grader's pid means nothing in the
-                # sandbox's PID namespace, and 1 switches the watch off (--die-with-parent
-                # already ends the kernel with the grader).
+                # sandbox's PID namespace, and 1 switches the watch off (the launcher watches
+                # the grader instead, _watch_parent, and --die-with-parent follows the
+                # launcher).
                 "JPY_PARENT_PID": "1"})
     import site
 
@@ -655,7 +656,26 @@ async def _read_info(relay: _Relay, fd: int) -> None:
         print(f"rl101.instructor.sandbox: bwrap gave no sandbox pid: {data!r}", file=sys.stderr)
 
 
+async def _watch_parent(proc, parent: int, every: float = 1.0) -> None:
+    """Kill the sandbox when the process that started this launcher is gone.
+
+    jupyter_client starts the launcher in a session of its own, so a grading process that is
+    killed (SIGKILL, the OOM killer, a Dask worker taken down mid-shard) does not take it along;
+    bwrap's ``--die-with-parent`` only follows the launcher. Without this watch such a kernel
+    would run on, orphaned, until the machine is rebooted (ipykernel's own watch of
+    ``JPY_PARENT_PID`` cannot see the grader from inside the sandbox's PID namespace).
+    """
+    while proc.returncode is None:
+        await asyncio.sleep(every)
+        if os.getppid() != parent and proc.returncode is None:
+            print("rl101.instructor.sandbox: the grading process is gone; stopping the kernel",
+                  file=sys.stderr)
+            proc.kill()
+            return
+
+
 async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int:
+    parent = os.getppid()
     relay = _Relay(info)
     await relay.start()
     loop = asyncio.get_running_loop()
@@ -678,6 +698,7 @@ async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int
         os.close(conn_r)
         os.close(info_w)
     info_task = asyncio.ensure_future(_read_info(relay, info_r))
+    watch_task = asyncio.ensure_future(_watch_parent(proc, parent))
 
     def stop(sig: int) -> None:
         if proc.returncode is None:
@@ -691,6 +712,7 @@ async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int
     rc = await proc.wait()
     relay.child_done.set()
     info_task.cancel()
+    watch_task.cancel()
     await relay.close()
     return rc if rc >= 0 else 128 - rc
 
