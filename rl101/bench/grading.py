@@ -95,14 +95,21 @@ def _free_port() -> int:
 
 
 class LocalDask:
-    """``dask scheduler`` + ``workers`` x ``dask worker`` processes over TCP on 127.0.0.1."""
+    """``dask scheduler`` + ``workers`` x ``dask worker`` processes over TCP on 127.0.0.1.
+
+    They are started by their full path with the environment's ``bin`` folder *not* on
+    ``PATH``, as a job script on a cluster starts them (no activated venv): the workers must
+    find nbgrader's tools themselves."""
 
     def __init__(self, workers: int):
         self.address = f"tcp://127.0.0.1:{_free_port()}"
-        exe = str(Path(sys.executable).parent / "dask")
+        bindir = str(Path(sys.executable).parent)
+        exe = str(Path(bindir) / "dask")
         port = self.address.rsplit(":", 1)[1]
+        path = os.pathsep.join(p for p in os.environ.get("PATH", os.defpath).split(os.pathsep)
+                               if p and p != bindir)
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL,
-                 "start_new_session": True}
+                 "start_new_session": True, "env": {**os.environ, "PATH": path}}
         self.procs = [subprocess.Popen([exe, "scheduler", "--host", "127.0.0.1", "--port", port,
                                         "--no-dashboard"], **quiet)]
         self.procs += [subprocess.Popen([exe, "worker", self.address, "--nthreads", "1",

@@ -310,6 +310,11 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
     """
     from nbgrader.converters import Autograde
 
+    from rl101.instructor.pipeline import ensure_tools_on_path
+
+    # nbgrader runs `alembic` from PATH; a worker started by its full path from a job script
+    # (no activated venv) would fail every gradebook it opens
+    ensure_tools_on_path()
     where = f"{os.uname().nodename}:{os.getpid()}"
     with contextlib.suppress(Exception):
         from distributed import get_worker
