@@ -30,10 +30,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
 import numpy as np
 
 from rl101 import ac
+from rl101.bench._runs import greedy_mean, record, run_seed
 
 __all__ = ["VARIANTS", "ZOO", "main", "run_rl101", "run_sb3"]
 
@@ -56,28 +56,13 @@ VARIANTS = {
 
 
 def _greedy_mean(act, seed: int, n: int = 10) -> float:
-    return float(ac.evaluate(gym.make("CartPole-v1"), act, n_episodes=n, seed=seed).mean())
+    return greedy_mean("CartPole-v1", act, seed, n)
 
 
 def run_rl101(seed: int, budget: int, eval_every: int, **kwargs) -> dict:
     """One seed of rl101's PPO; returns the first step at which the greedy mean was >= 475
     (None if never), the final greedy mean, and the seconds."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed))
-    scores = []
-
-    def check(step, trained):
-        scores.append((step, _greedy_mean(trained.act, 10_000 + seed)))
-        return scores[-1][1]
-
-    t, c = time.perf_counter(), time.process_time()
-    ac.ppo(gym.make("CartPole-v1"), n_steps=budget, rng=rng, callback=check,
-           callback_every=eval_every, **kwargs)
-    return _result(scores, time.perf_counter() - t, time.process_time() - c)
-
-
-def _result(scores, seconds, cpu):
-    first = next((s for s, v in scores if v >= THRESHOLD), None)
-    return {"steps": first, "final": scores[-1][1], "seconds": seconds, "cpu": cpu}
+    return run_seed(ac.ppo, "CartPole-v1", seed, budget, eval_every, THRESHOLD, **kwargs)
 
 
 def run_sb3(seed: int, budget: int, eval_every: int) -> dict:
@@ -116,7 +101,7 @@ def run_sb3(seed: int, budget: int, eval_every: int) -> dict:
         seconds, cpu = time.perf_counter() - t, time.process_time() - c
     finally:
         torch.set_num_threads(before)
-    return _result(scores, seconds, cpu)
+    return record(scores, seconds, cpu, THRESHOLD)
 
 
 def _fmt_steps(runs) -> str:

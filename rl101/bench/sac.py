@@ -13,37 +13,20 @@ CPU time of the process (one torch thread) and wall time.
 from __future__ import annotations
 
 import argparse
-import time
 
-import gymnasium as gym
 import numpy as np
 
 from rl101 import ac
+from rl101.bench._runs import run_seed
 
 __all__ = ["main", "run_rl101"]
 
 THRESHOLD = -200.0
 
 
-def _greedy_mean(act, seed: int, n: int = 10) -> float:
-    return float(ac.evaluate(gym.make("Pendulum-v1"), act, n_episodes=n, seed=seed).mean())
-
-
 def run_rl101(seed: int, budget: int, eval_every: int, **kwargs) -> dict:
     """One seed of rl101's SAC: the evaluations (step, greedy mean) and the seconds."""
-    rng = np.random.default_rng(np.random.SeedSequence(seed))
-    scores = []
-
-    def check(step, trained):
-        scores.append((step, _greedy_mean(trained.act, 10_000 + seed)))
-        return scores[-1][1]
-
-    t, c = time.perf_counter(), time.process_time()
-    ac.sac(gym.make("Pendulum-v1"), n_steps=budget, rng=rng, callback=check,
-           callback_every=eval_every, **kwargs)
-    first = next((s for s, v in scores if v >= THRESHOLD), None)
-    return {"steps": first, "final": scores[-1][1], "scores": scores,
-            "seconds": time.perf_counter() - t, "cpu": time.process_time() - c}
+    return run_seed(ac.sac, "Pendulum-v1", seed, budget, eval_every, THRESHOLD, **kwargs)
 
 
 def main(argv=None) -> None:
