@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import logging
 import os
@@ -401,40 +402,27 @@ _FEEDBACK_LOG = logging.getLogger("rl101.instructor.feedback")
 _FEEDBACK_LOG.propagate = False
 
 
-class _Feedback:
+_SHARED_EXPORTER: list = []   # [(config, exporter)] of the last feedback run in this process
+
+
+@functools.cache
+def _feedback_app_class():
     """nbgrader's ``GenerateFeedback`` with one HTML exporter per process and config: the
     feedback template is compiled once per shard instead of once per student (nbconvert
-    exporters are made to convert many notebooks; nbgrader builds a new one per run)."""
+    exporters are made to convert many notebooks; nbgrader builds a new one per run, and the
+    template is compiled on first use)."""
+    from nbgrader.converters import GenerateFeedback
 
-    _exporters: dict = {}
+    class SharedExporterFeedback(GenerateFeedback):
+        shard_config = None   # the shard's config object: the key of the shared exporter
 
-    @classmethod
-    def app(cls, cfg, coursedir):
-        from nbgrader.converters import GenerateFeedback
+        def convert_notebooks(self) -> None:
+            if not _SHARED_EXPORTER or _SHARED_EXPORTER[0][0] is not self.shard_config:
+                _SHARED_EXPORTER[:] = [(self.shard_config, self.exporter)]
+            self.exporter = _SHARED_EXPORTER[0][1]
+            super().convert_notebooks()
 
-        class Shared(GenerateFeedback):
-            def start(self) -> None:
-                key = id(cfg)
-                kept = cls._exporters.get(key)
-                if kept is None or kept[0] is not cfg:
-                    cls._exporters.clear()
-                    exporter = self.exporter_class(parent=self, config=self.config)
-                    for pp in self.preprocessors:
-                        exporter.register_preprocessor(pp)
-                    kept = cls._exporters[key] = (cfg, exporter)
-                self.init_notebooks()
-                from nbconvert.writers import FilesWriter
-
-                self.writer = FilesWriter(parent=self, config=self.config)
-                self.exporter = kept[1]
-                currdir = os.getcwd()
-                os.chdir(self.coursedir.root)
-                try:
-                    self.convert_notebooks()
-                finally:
-                    os.chdir(currdir)
-
-        return Shared(coursedir=coursedir, config=cfg, log=_FEEDBACK_LOG)
+    return SharedExporterFeedback
 
 
 def _feedback(cfg, course: Path, assignment: str, student: str) -> tuple[bool, float]:
@@ -445,7 +433,8 @@ def _feedback(cfg, course: Path, assignment: str, student: str) -> tuple[bool, f
     t = time.perf_counter()
     coursedir = CourseDirectory(config=cfg)
     coursedir.assignment_id, coursedir.student_id = assignment, student
-    app = _Feedback.app(cfg, coursedir)
+    app = _feedback_app_class()(coursedir=coursedir, config=cfg, log=_FEEDBACK_LOG)
+    app.shard_config = cfg
     app.force = True
     res = capture_log(app)
     return bool(res["success"]), time.perf_counter() - t
