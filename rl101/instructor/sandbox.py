@@ -674,8 +674,16 @@ async def _watch_parent(proc, parent: int, every: float = 1.0) -> None:
             return
 
 
+def _grader_pid() -> int:
+    """The grading process that started this launcher: jupyter_client's ``JPY_PARENT_PID``
+    (set before the launcher runs, so a grader killed before this line is still noticed),
+    else the current parent."""
+    value = os.environ.get("JPY_PARENT_PID", "")
+    return int(value) if value.isdigit() and int(value) > 1 else os.getppid()
+
+
 async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int:
-    parent = os.getppid()
+    parent = _grader_pid()
     relay = _Relay(info)
     await relay.start()
     loop = asyncio.get_running_loop()
