@@ -27,8 +27,8 @@ from rl101.instructor import sandbox
 from rl101.instructor.nbgrader_ext import (
     FailClosedScores,
     IntegrityScan,
-    ResilientExecute,
     RestoreCells,
+    TwoProcessExecute,
     StripHidden,
 )
 
@@ -63,7 +63,7 @@ c.Autograde.sanitize_preprocessors = [
     CheckCellMetadata,
 ]
 c.Autograde.autograde_preprocessors = [
-    ResilientExecute,
+    TwoProcessExecute,  # solution cells in the sandboxed kernel, test cells in this process
     IgnorePattern,
     ClearMetadataPreprocessor,
     LimitOutput,

@@ -599,6 +599,13 @@ def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
     args = _tuple(_copy_arg(a) for a in args)
     kwargs = {k: _copy_arg(v) for k, v in kwargs.items()}
     name = _getattr(fn, "__name__", "your function")
+    if _getattr(_type(fn), "_rl101_remote", False) is True:
+        # graded: fn is a proxy for the student's function in the sandboxed kernel, where
+        # the reference implementations do not exist (rl101.instructor.kernel_view); nothing
+        # to guard in this process, and its own rl101 must keep working
+        with _redirect_stderr(_StringIO()), _catch_warnings():
+            _simplefilter("ignore")
+            return fn(*args, **kwargs)
     with no_reference(*targets), _redirect_stderr(_StringIO()), _catch_warnings():
         _simplefilter("ignore")
         try:

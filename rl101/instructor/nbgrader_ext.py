@@ -33,7 +33,6 @@ import json
 import os
 
 import nbformat
-
 from nbclient.exceptions import DeadKernelError
 from nbformat.notebooknode import NotebookNode, from_dict
 from nbgrader.api import Gradebook, MissingEntry
@@ -344,3 +343,187 @@ class StripHidden(NbGraderPreprocessor):
                             out.get("ename", "Error"), self.replacement)]
                     break
         return nb, resources
+
+
+# -------------------------------------------------------------------------------------------
+# two processes: the student's cells in the sandboxed kernel, the tests in this one
+# -------------------------------------------------------------------------------------------
+#: what runs where, by the gradebook's record of the release (never the submission's metadata)
+ROLE_STUDENT, ROLE_TEST, ROLE_SETUP, ROLE_SKIP = "student", "test", "setup", "skip"
+
+
+def cell_roles(gradebook_notebook) -> dict[str, tuple[str, str]]:
+    """grade_id -> (role, source the role runs): solution cells run the student's text in the
+    kernel; test cells run the gradebook's text here; locked code cells that are neither (the
+    set-up) run the gradebook's text in both; nothing else runs."""
+    solution = {c.name for c in gradebook_notebook.solution_cells}
+    grade = {c.name for c in gradebook_notebook.grade_cells}
+    roles: dict[str, tuple[str, str]] = {}
+    for sc in gradebook_notebook.source_cells:
+        if sc.cell_type != "code":
+            roles[sc.name] = (ROLE_SKIP, "")
+        elif sc.name in solution:
+            roles[sc.name] = (ROLE_STUDENT, "")
+        elif sc.name in grade:
+            roles[sc.name] = (ROLE_TEST, sc.source)
+        elif sc.locked:
+            roles[sc.name] = (ROLE_SETUP, sc.source)
+        else:
+            roles[sc.name] = (ROLE_SKIP, "")
+    return roles
+
+
+def _problem(nb, text: str) -> None:
+    problems = _rl101_meta(nb).setdefault("problems", [])
+    if text not in problems:
+        problems.append(text)
+
+
+class TwoProcessExecute(ResilientExecute):
+    """Execute a submission with its tests outside the student's interpreter (hard rule 4).
+
+    Each code cell goes where the gradebook (the release as the instructor made it) says,
+    whatever the submission's metadata claims (:func:`cell_roles`):
+
+    * a **solution cell** runs in the sandboxed kernel (nbgrader's execution, with
+      :class:`ResilientExecute`'s recovery from dying kernels);
+    * a **test cell** runs here, in the grading process, in a namespace of its own
+      (:class:`rl101.instructor.trusted.TrustedCells`), with the gradebook's source; the
+      student's functions and values are reached through a data-only link to the kernel. Its
+      outputs are what this side writes: what the test printed and, if it failed, the error's
+      type and message (one line, no traceback, no student output);
+    * a **set-up cell** (locked, not graded) runs in both; if it fails in the kernel the
+      notebook gets a problem (``rl101.problems`` in its metadata, shown in the summary), not
+      a silent zero; if it fails here the course is broken and grading stops loudly;
+    * every other cell (added cells, the release's scratch cells, markdown) does not run.
+    """
+
+    def preprocess(self, nb, resources=None, km=None):
+        from rl101.instructor.trusted import Link, TrustedCells
+
+        self._roles = {}
+        info = (resources or {}).get("nbgrader", {})
+        try:
+            with Gradebook(info["db_url"]) as gb:
+                self._roles = cell_roles(gb.find_notebook(info["notebook"], info["assignment"]))
+        except (KeyError, MissingEntry) as exc:
+            raise RuntimeError(f"the gradebook has no record of this notebook ({exc}); "
+                               "run nbgrader generate_assignment first") from exc
+        self._trusted_for = None
+        self._link = Link(self._send)
+        self._make_cells = lambda: TrustedCells(self._link)
+        out, res = super().preprocess(nb, resources, km)
+        _rl101_meta(out)["rpc_calls"] = self._link.calls
+        return out, res
+
+    # -- the link: one request = one silent execute_request with a user expression -----------
+    def _send(self, expr: str, timeout: float | None):
+        from nbclient.util import run_sync
+
+        return run_sync(self._async_send)(expr, timeout)
+
+    async def _async_send(self, expr: str, timeout: float | None):
+        import queue
+        import time
+
+        from jupyter_core.utils import ensure_async
+
+        from rl101._remote import MIME
+        from rl101.instructor.trusted import BadReply, KernelDied, KernelTimeout
+
+        kc = self.kc
+        msg_id = kc.execute("", silent=True, store_history=False, allow_stdin=False,
+                            user_expressions={"r": expr}, stop_on_error=False)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        interrupted = False
+        while True:
+            wait = 1.0 if deadline is None else max(0.05, min(1.0, deadline - time.monotonic()))
+            try:
+                msg = await ensure_async(kc.shell_channel.get_msg(timeout=wait))
+            except queue.Empty:
+                if not await ensure_async(self.km.is_alive()):
+                    raise KernelDied("the kernel died while it ran the student's code") from None
+                if deadline is not None and time.monotonic() >= deadline:
+                    if interrupted:
+                        raise UnresponsiveKernelError() from None
+                    await ensure_async(self.km.interrupt_kernel())
+                    interrupted = True
+                    deadline = time.monotonic() + 15  # a grace period for the reply
+                continue
+            if msg.get("parent_header", {}).get("msg_id") == msg_id:
+                break
+        await self._drain_iopub()
+        if interrupted:
+            raise KernelTimeout("the student's code did not finish within the time limit")
+        content = msg.get("content", {})
+        value = (content.get("user_expressions") or {}).get("r")
+        if content.get("status") != "ok" or not isinstance(value, dict):
+            raise BadReply(f"the kernel did not answer the request ({content.get('status')})")
+        if value.get("status") != "ok":
+            raise BadReply(f"the kernel could not evaluate the request "
+                           f"({value.get('ename')}: {str(value.get('evalue'))[:200]})")
+        return (value.get("data") or {}).get(MIME)
+
+    async def _drain_iopub(self):
+        import queue
+
+        from jupyter_core.utils import ensure_async
+
+        for _ in range(100000):  # what the student's code printed during the call: dropped
+            try:
+                await ensure_async(self.kc.iopub_channel.get_msg(timeout=0))
+            except queue.Empty:
+                return
+
+    # -- the cells ------------------------------------------------------------------------------
+    def preprocess_cell(self, cell, resources, index):
+        from rl101.instructor.trusted import KernelDied, KernelTimeout
+
+        self._current = index
+        if self._trusted_for is not self.nb:  # a new run (the first, or after a dead kernel)
+            self._trusted_for = self.nb
+            self._cells = self._make_cells()
+        if cell.cell_type != "code":
+            return cell, resources
+        gid = _meta(cell).get("grade_id")
+        role, source = self._roles.get(gid, (ROLE_SKIP, "")) if gid else (ROLE_SKIP, "")
+        if index in getattr(self, "_killed", {}) or role == ROLE_STUDENT:
+            return super().preprocess_cell(cell, resources, index)
+        if role == ROLE_SKIP:
+            cell.outputs = []
+            cell.execution_count = None
+            return cell, resources
+        cell.source = source
+        if role == ROLE_SETUP:
+            cell, resources = super().preprocess_cell(cell, resources, index)
+            failed = [o for o in cell.get("outputs", []) if o.get("output_type") == "error"]
+            if failed:
+                _problem(self.nb, f"the set-up cell {gid!r} failed in the sandboxed kernel "
+                         f"({failed[0].get('ename')}: {str(failed[0].get('evalue'))[:200]})")
+            _printed, exc = self._cells.run(source, label=gid, timeout=None, from_kernel=False)
+            if exc is not None:
+                raise RuntimeError(f"the set-up cell {gid!r} fails in the grading process "
+                                   f"({type(exc).__name__}: {exc}): the course is broken, "
+                                   "not the submission") from exc
+            return cell, resources
+        # a test cell: here, with the student's code behind the link
+        try:
+            printed, exc = self._cells.run(source, label=gid, timeout=self.timeout)
+        except KernelDied as died:
+            raise DeadKernelError(str(died)) from None
+        outputs = []
+        if printed:
+            outputs.append(from_dict({"output_type": "stream", "name": "stdout",
+                                      "text": printed}))
+        if isinstance(exc, UnresponsiveKernelError):
+            raise exc
+        if isinstance(exc, KernelTimeout):
+            outputs.append(error_output(
+                "CellTimeoutError", f"your code did not finish within the time limit of "
+                f"{self.timeout} s for this test cell"))
+        elif exc is not None:
+            outputs.append(error_output(type(exc).__name__, " ".join(str(exc).split())[:4000]))
+        cell.outputs = outputs
+        self.code_cells_executed += 1
+        cell.execution_count = self.code_cells_executed
+        return cell, resources

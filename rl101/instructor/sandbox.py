@@ -95,7 +95,7 @@ import socket
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 KERNEL_NAME = "rl101-sandbox"
@@ -167,6 +167,10 @@ class Policy:
     file_mb: int = 256
     threads: int = 1
     writable_cwd: bool = False
+    #: a directory shown at the ``rl101`` package's path instead of the package (the launcher
+    #: sets it to :func:`rl101.instructor.kernel_view.ensure_view`: the package without its
+    #: reference implementations and instructor tooling)
+    package_view: str = ""
 
     def to_args(self) -> list[str]:
         args = ["--memory-mb", str(self.memory_mb), "--cpu-seconds", str(self.cpu_seconds),
@@ -373,6 +377,14 @@ def _rules(policy: Policy, cwd: str) -> dict[str, tuple[str, str]]:
         for dest, bsrc in binds:  # a path exposed under another name shows it there too
             if dest != bsrc and _is_within(src, bsrc):
                 rules[dest + src[len(bsrc.rstrip("/")):]] = ("hide", src)
+    if policy.package_view:
+        # the kernel's own copy of rl101 at the package's path; what the policy hides inside
+        # the real package (rl101/instructor) is not in the copy at all
+        view = _real(policy.package_view)
+        for d in package_dirs():
+            for dest in [r for r in rules if _is_within(r, d) and r != d]:
+                del rules[dest]
+            rules[d] = ("ro", view)
     if rules.get(cwd, ("",))[0] == "hide":
         raise SandboxError(f"the kernel's working directory {cwd} is hidden by the sandbox policy")
     if cwd == "/tmp":
@@ -749,6 +761,9 @@ def launch(args: argparse.Namespace) -> int:
             inner[f"{ch}_port"] = i
         kernel_argv = [*kernel, "-f", f"{KERNEL_DIR}/kernel.json", *kernel_args]
         cwd = os.getcwd()
+        from rl101.instructor import kernel_view
+
+        policy = replace(policy, package_view=str(kernel_view.ensure_view()))
 
         def argv_for(connection_fd: int, info_fd: int) -> list[str]:
             return bwrap_command(kernel_argv, policy=policy, cwd=cwd, bw=bw,
