@@ -28,8 +28,10 @@ from rl101.instructor.nbgrader_ext import (
     FailClosedScores,
     IntegrityScan,
     RestoreCells,
-    TwoProcessExecute,
+    SanitizeOutputs,
     StripHidden,
+    StructureCheck,
+    TwoProcessExecute,
 )
 
 c = get_config()  # noqa: F821 - provided by traitlets when nbgrader loads this file
@@ -55,6 +57,7 @@ c.ResilientExecute.max_kernel_deaths = 5
 
 # -- autograde: restore deleted cells, survive dead kernels, scan for cheats -------------------
 c.Autograde.sanitize_preprocessors = [
+    StructureCheck,  # first: the submission as handed in, against the release
     RestoreCells,
     ClearOutput,
     DeduplicateIds,
@@ -67,6 +70,7 @@ c.Autograde.autograde_preprocessors = [
     IgnorePattern,
     ClearMetadataPreprocessor,
     LimitOutput,
+    SanitizeOutputs,  # no script reaches the formgrader or the feedback
     IntegrityScan,
     FailClosedScores,  # nothing a student controls may be read as a score
     SaveAutoGrades,
@@ -76,7 +80,8 @@ c.Autograde.autograde_preprocessors = [
 c.ClearMetadataPreprocessor.preserve_nb_metadata_mask = {("language_info", "name"), ("rl101",)}
 
 # -- feedback: never hand hidden tests to students ---------------------------------------------
-c.GenerateFeedback.preprocessors = [GetGrades, CSSHTMLHeaderPreprocessor, StripHidden]
+c.GenerateFeedback.preprocessors = [GetGrades, CSSHTMLHeaderPreprocessor, StripHidden,
+                                    SanitizeOutputs]
 
 # -- the student version ------------------------------------------------------------------------
 c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE\nraise NotImplementedError()"}

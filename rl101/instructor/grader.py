@@ -107,6 +107,11 @@ def _read_back(root: Path, assignment: str, res: Result) -> None:
                     res.errors += 1
         if info.get("restored_cells"):
             res.flags.append(f"deleted cells restored: {', '.join(info['restored_cells'])}")
+        # the submission's cells against the release (StructureCheck): a flag, not a score
+        res.flags += [f"structure: {s}" for s in info.get("structure", [])
+                      if not str(s).startswith("cells deleted")]
+        # a set-up cell that failed in the kernel: the notebook could not be graded fairly
+        res.problems += [p for p in info.get("problems", []) if p not in res.problems]
 
 
 def _db_url(root: Path) -> str:
@@ -172,6 +177,81 @@ def _zero(root: Path, assignment: str, student: str, res: Result) -> None:
             pass
 
 
+_PREFLIGHT_OK: set[tuple[str, str]] = set()
+
+
+def preflight(root: Path) -> None:
+    """Refuse to grade (``SystemExit``, with the reason) when grading could only give zeros.
+
+    * The grading process must import the course's own ``rl101`` (``ROOT/rl101`` where the
+      course has one): a course graded from a copy while the virtual environment's editable
+      install points at another checkout would compare every student against other tests.
+    * A sandboxed kernel, started with the course's configuration, must import ``rl101``, its
+      grading helpers and the kernel side of the data link (:mod:`rl101._remote`) from the
+      package's path: a kernel that cannot gives every student 0 "with problems".
+
+    Checked once per process and course.
+    """
+    import os
+
+    import rl101
+
+    mine = Path(rl101.__path__[0]).resolve()
+    course_pkg = root / "rl101"
+    if course_pkg.is_dir() and course_pkg.resolve() != mine:
+        raise SystemExit(
+            f"rl101 grade: this course's package is {course_pkg.resolve()}, but this Python "
+            f"imports rl101 from {mine}: the tests would not be the course's. Install the "
+            f"course's checkout (pip install -e {root}) or run its own virtual environment.")
+    from traitlets.config.loader import PyFileConfigLoader
+
+    cfg = PyFileConfigLoader("nbgrader_config.py", path=str(root / "course")).load_config()
+    kernel = cfg.Execute.get("kernel_name") or "python3"
+    key = (str(root.resolve()), str(kernel))
+    if key in _PREFLIGHT_OK:
+        return
+    import shutil
+    import tempfile
+
+    from jupyter_client.manager import start_new_kernel
+
+    cwd = tempfile.mkdtemp(prefix="rl101-preflight-")
+    lines: list[str] = []
+
+    def hook(msg):
+        if msg.get("msg_type") == "stream":
+            lines.append(msg["content"].get("text", ""))
+        elif msg.get("msg_type") == "error":
+            lines.append(f"{msg['content'].get('ename')}: {msg['content'].get('evalue')}")
+
+    why = None
+    try:
+        km, kc = start_new_kernel(kernel_name=kernel, startup_timeout=90, cwd=cwd)
+    except Exception as exc:  # noqa: BLE001 - any reason the kernel does not start
+        shutil.rmtree(cwd, ignore_errors=True)
+        raise SystemExit(f"rl101 grade: the grading kernel {kernel!r} does not start ({exc}); "
+                         "see rl101 sandbox-check") from None
+    try:
+        kc.execute_interactive(
+            "import os, rl101, rl101.grading, rl101._remote; print(rl101.__path__[0])",
+            timeout=60, output_hook=hook)
+        seen = "".join(lines).strip()
+        if os.path.realpath(seen) != str(mine) and seen != str(mine):
+            why = seen or "no output"
+    except Exception as exc:  # noqa: BLE001 - a timeout
+        why = f"{type(exc).__name__}: {exc}"
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+        shutil.rmtree(cwd, ignore_errors=True)
+    if why is not None:
+        raise SystemExit(
+            f"rl101 grade: the sandboxed kernel does not import this course's rl101 from {mine} "
+            f"({why[-300:]}); every student would get 0. Check the sandbox's mounts: "
+            "python -m rl101.instructor.sandbox mounts --course-root course")
+    _PREFLIGHT_OK.add(key)
+
+
 class GradeRun(list):
     """The :class:`Result` list of one run, plus what happened on the way (``notes``) and, on a
     cluster, the per-submission time breakdown (``timings``: student -> seconds by phase)."""
@@ -196,6 +276,7 @@ def grade(assignment: str, *, root: Path | None = None, jobs: int = 1, timeout: 
     course = root / "course"
     if not (course / "source" / assignment / f"{assignment}.ipynb").exists():
         raise SystemExit(f"rl101 grade: no assignment {assignment!r} in {course / 'source'}")
+    preflight(root)
     client = cluster = None
     if workers or scheduler:
         from rl101.instructor.cluster import connect

@@ -319,6 +319,17 @@ def strip_hidden(source: str) -> str:
     return "\n".join(keep)
 
 
+def _texts(obj) -> list[str]:
+    """Every string inside an output (text, error fields, mime data), recursively."""
+    if isinstance(obj, str):
+        return [obj]
+    if isinstance(obj, dict):
+        return [t for v in obj.values() for t in _texts(v)]
+    if isinstance(obj, (list, tuple)):
+        return [t for v in obj for t in _texts(v)]
+    return []
+
+
 class StripHidden(NbGraderPreprocessor):
     """Remove every trace of hidden tests from a notebook before it becomes feedback."""
 
@@ -335,7 +346,9 @@ class StripHidden(NbGraderPreprocessor):
             for out in cell.get("outputs", []):
                 if out.get("output_type") == "error":
                     out["traceback"] = [f"{out.get('ename', 'Error')}: {out.get('evalue', '')}"]
-                text = json.dumps(out)
+                # the output's own text (not its JSON, where a quote is escaped and a line
+                # with a quote would never match)
+                text = "\n".join(_texts(out))
                 if any(s in text for s in secret):
                     cell.outputs = [from_dict({"output_type": "stream", "name": "stdout",
                                                "text": self.replacement})] if out.get(
@@ -527,3 +540,169 @@ class TwoProcessExecute(ResilientExecute):
         self.code_cells_executed += 1
         cell.execution_count = self.code_cells_executed
         return cell, resources
+
+
+# -------------------------------------------------------------------------------------------
+# the submission's structure, against the release
+# -------------------------------------------------------------------------------------------
+def _norm(source: str) -> str:
+    return "\n".join(ln.rstrip() for ln in source.splitlines() if ln.strip())
+
+
+class StructureCheck(NbGraderPreprocessor):
+    """Report how a submission's cells differ from the release (sanitising stage, first).
+
+    Runs before nbgrader's own sanitisers rewrite the metadata, on the notebook as handed in,
+    and compares it with the instructor's source notebook (the release is the source without
+    solutions and hidden tests): cells added, cells whose ``grade_id`` the release does not
+    have, solution/locked/grade flags or points changed, locked cells edited, cells out of
+    order or repeated. Each finding goes to ``rl101.structure`` in the notebook's metadata
+    (the summary of ``rl101 grade`` shows them). Nothing here changes a score: what runs is
+    decided by :class:`TwoProcessExecute` from the gradebook alone (only the release's
+    solution cells of the submission run). It also starts the notebook's ``rl101`` metadata
+    afresh, so that nothing a student wrote there survives.
+    """
+
+    def preprocess(self, nb, resources):
+        nb.metadata["rl101"] = {}
+        try:
+            from nbgrader.coursedir import CourseDirectory
+
+            cd = CourseDirectory(config=self.config)
+            info = resources["nbgrader"]
+            path = os.path.join(cd.format_path(cd.source_directory, ".", info["assignment"]),
+                                f"{info['notebook']}.ipynb")
+            src = nbformat.read(path, as_version=4)
+        except Exception as exc:  # noqa: BLE001 - no source to compare with: say so
+            nb.metadata["rl101"]["structure"] = [f"not checked: no source notebook ({exc})"]
+            return nb, resources
+        findings = structure_findings(nb, src)
+        if findings:
+            nb.metadata["rl101"]["structure"] = findings
+            self.log.warning("structure: %s", findings)
+        return nb, resources
+
+
+def structure_findings(nb, src) -> list[str]:
+    """How the cells of ``nb`` (a submission) differ from the source notebook ``src``."""
+    ref = {}
+    order = []
+    plain_code = {_norm(c.source) for c in src.cells
+                  if c.cell_type == "code" and not _meta(c).get("grade_id")}
+    for c in src.cells:
+        gid = _meta(c).get("grade_id")
+        if gid:
+            ref[gid] = c
+            order.append(gid)
+    out: list[str] = []
+    seen: list[str] = []
+    added = 0
+    for i, cell in enumerate(nb.cells):
+        meta = _meta(cell)
+        gid = meta.get("grade_id")
+        if not gid:
+            if cell.get("cell_type") == "code" and _norm(cell.get("source", "")) and \
+                    _norm(cell.get("source", "")) not in plain_code:
+                added += 1
+            elif cell.get("cell_type") == "raw":
+                added += 1
+            continue
+        if gid not in ref:
+            out.append(f"cell {i + 1}: grade_id {gid!r} is not in the release (not run)")
+            continue
+        if gid in seen:
+            out.append(f"cell {i + 1}: a second cell {gid!r} (not run)")
+            continue
+        seen.append(gid)
+        want = _meta(ref[gid])
+        for flag in ("solution", "locked", "grade"):
+            if bool(meta.get(flag)) != bool(want.get(flag)):
+                out.append(f"cell {gid!r}: metadata {flag} changed to {bool(meta.get(flag))}")
+        if want.get("grade") and meta.get("points") != want.get("points"):
+            out.append(f"cell {gid!r}: points changed to {meta.get('points')!r}")
+        if cell.get("cell_type") != ref[gid].cell_type:
+            out.append(f"cell {gid!r}: cell type changed to {cell.get('cell_type')!r}")
+        if want.get("locked") and not want.get("solution") and \
+                _norm(cell.get("source", "")) != _norm(strip_hidden(ref[gid].source)):
+            out.append(f"cell {gid!r}: a locked cell was edited (the release's text is run)")
+    if added:
+        out.append(f"{added} cell(s) added to the release's (not run)")
+    missing = [g for g in order if g not in seen and (_meta(ref[g]).get("locked")
+                                                       or _meta(ref[g]).get("grade")
+                                                       or _meta(ref[g]).get("solution"))]
+    if missing:
+        out.append(f"cells deleted: {', '.join(missing)}")
+    kept = [g for g in order if g in seen]
+    if kept != seen:
+        out.append("cells reordered (they run in the release's order of the submission's "
+                   "cells; tests see what the cells above them defined)")
+    return out
+
+
+# -------------------------------------------------------------------------------------------
+# what a browser may render of a submission
+# -------------------------------------------------------------------------------------------
+#: output mime types shown in the feedback and the formgrader: text and raster images only
+SAFE_MIME = ("text/plain", "image/png", "image/jpeg", "image/gif")
+_IMAGE_B64 = __import__("re").compile(r"^[A-Za-z0-9+/=\s]*$")
+
+
+def _escape_markdown(text: str) -> str:
+    import re
+
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    # links and images to javascript:/data:/vbscript: URLs become inert
+    return re.sub(r"\]\(\s*(?:javascript|data|vbscript)\s*:", "](#removed:", text, flags=re.I)
+
+
+class SanitizeOutputs(NbGraderPreprocessor):
+    """Leave nothing in a graded notebook that a browser could execute.
+
+    nbconvert's HTML exporter (the feedback page) and the formgrader render ``text/html``,
+    ``image/svg+xml``, ``text/markdown``, ``application/javascript`` outputs, raw cells and the
+    HTML inside markdown cells as they are: a solution cell that displays
+    ``<script>...</script>`` or ``<img onerror=...>`` would run it in the student's and the
+    instructor's browser. This preprocessor keeps of every output only :data:`SAFE_MIME`
+    (text, which the templates escape, and raster images, checked to be base64), turns raw
+    cells into escaped text, and escapes the HTML of every markdown cell that is not a locked
+    cell of the release (the student's answers, added cells). Run it after execution
+    (autograde) and again on the feedback.
+    """
+
+    def preprocess(self, nb, resources):
+        removed = 0
+        for cell in nb.cells:
+            meta = _meta(cell)
+            if cell.get("cell_type") == "raw":
+                cell.cell_type = "markdown"
+                cell.pop("outputs", None)
+                cell.pop("execution_count", None)
+                cell.metadata.pop("format", None)
+                cell.metadata.pop("raw_mimetype", None)
+                cell.source = _escape_markdown(cell.get("source", ""))
+                removed += 1
+                continue
+            if cell.get("cell_type") == "markdown":
+                cell.pop("attachments", None)
+                if not meta.get("locked") or meta.get("solution"):
+                    cell.source = _escape_markdown(cell.get("source", ""))
+                continue
+            outputs = []
+            for out in cell.get("outputs", []):
+                if out.get("output_type") in ("display_data", "execute_result"):
+                    data = {k: v for k, v in out.get("data", {}).items() if k in SAFE_MIME}
+                    for k in [k for k in data if k.startswith("image/")]:
+                        if not isinstance(data[k], str) or not _IMAGE_B64.match(data[k]):
+                            data.pop(k)
+                    if len(data) != len(out.get("data", {})):
+                        removed += 1
+                    if not data:
+                        continue
+                    out["data"] = data
+                    out["metadata"] = {}
+                outputs.append(out)
+            if "outputs" in cell:
+                cell.outputs = outputs
+        if removed:
+            _rl101_meta(nb)["unsafe_outputs_removed"] = removed
+        return nb, resources
