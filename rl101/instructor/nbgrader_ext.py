@@ -29,7 +29,6 @@ They are switched on in ``course/nbgrader_config.py``, so the plain nbgrader com
 from __future__ import annotations
 
 import copy
-import json
 import os
 
 import nbformat
