@@ -438,10 +438,9 @@ def _run(request: dict) -> dict:
     raise ValueError(f"unknown request {op!r}")
 
 
-def serve(blob: str) -> _Reply:
-    """Answer one request of the trusted side (see the module docstring)."""
+def _answer(raw: bytes) -> dict:
     try:
-        request = pickle.loads(base64.b64decode(blob))
+        request = pickle.loads(raw)
         payload = _run(request)
     except BaseException as exc:  # noqa: BLE001 - everything the student's code raises
         payload = _error(exc)
@@ -450,4 +449,70 @@ def serve(blob: str) -> _Reply:
     except (TypeError, ValueError) as exc:
         payload = {"raise": {"type": "builtins.TypeError", "name": "TypeError",
                              "msg": f"the result could not be sent to the grader: {exc}"}}
-    return _Reply(payload)
+    return payload
+
+
+def serve(blob: str) -> _Reply:
+    """Answer one request of the trusted side, sent as a user expression (the slow path)."""
+    return _Reply(_answer(base64.b64decode(blob)))
+
+
+_SERVERS: dict[str, Any] = {}
+
+
+def _recv_exactly(conn, n: int) -> bytes | None:
+    chunks, got = [], 0
+    while got < n:
+        chunk = conn.recv(min(n - got, 1 << 20))
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def serve_socket(paths: list[str], accept_timeout: float = 60.0) -> _Reply:
+    """Answer the requests of one test cell over a Unix socket (the fast path), in the
+    kernel's main thread, until the trusted side sends ``end`` or hangs up.
+
+    The socket is the first of ``paths`` whose directory exists: in the sandbox, the
+    launcher's relay (:func:`rl101.instructor.sandbox.rpc_socket_path`) connects to it. A frame
+    is a 4-byte big-endian length and that many bytes: a pickled request, then a JSON reply.
+    An interrupt (the cell's time limit) while a request runs becomes that request's error.
+    """
+    import os
+    import socket
+    import struct
+
+    path = next((p for p in paths if os.path.isdir(os.path.dirname(p))), None)
+    if path is None:
+        raise FileNotFoundError("no directory for the grader's socket")
+    server = _SERVERS.get(path)
+    if server is None:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+        server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        server.bind(path)
+        server.listen(1)
+        _SERVERS[path] = server
+    server.settimeout(accept_timeout)
+    conn, _ = server.accept()
+    conn.settimeout(None)
+    try:
+        while True:
+            try:
+                head = _recv_exactly(conn, 4)
+                if head is None:
+                    break
+                raw = _recv_exactly(conn, struct.unpack(">I", head)[0])
+            except KeyboardInterrupt:  # an interrupt that came after its request was answered
+                continue
+            if raw is None or raw == b"end":
+                break
+            reply = json.dumps(_answer(raw), allow_nan=False).encode()
+            conn.sendall(struct.pack(">I", len(reply)) + reply)
+    finally:
+        conn.close()
+    return _Reply({"ok": None})

@@ -29,6 +29,7 @@ They are switched on in ``course/nbgrader_config.py``, so the plain nbgrader com
 from __future__ import annotations
 
 import copy
+import json
 import os
 
 import nbformat
@@ -422,66 +423,22 @@ class TwoProcessExecute(ResilientExecute):
             raise RuntimeError(f"the gradebook has no record of this notebook ({exc}); "
                                "run nbgrader generate_assignment first") from exc
         self._trusted_for = None
-        self._link = Link(self._send)
+        self._link = Link(self._transport())
         self._make_cells = lambda: TrustedCells(self._link)
         out, res = super().preprocess(nb, resources, km)
         _rl101_meta(out)["rpc_calls"] = self._link.calls
         return out, res
 
-    # -- the link: one request = one silent execute_request with a user expression -----------
-    def _send(self, expr: str, timeout: float | None):
-        from nbclient.util import run_sync
-
-        return run_sync(self._async_send)(expr, timeout)
-
-    async def _async_send(self, expr: str, timeout: float | None):
-        import queue
-        import time
-
-        from jupyter_core.utils import ensure_async
-
-        from rl101._remote import MIME
-        from rl101.instructor.trusted import BadReply, KernelDied, KernelTimeout
-
-        kc = self.kc
-        msg_id = kc.execute("", silent=True, store_history=False, allow_stdin=False,
-                            user_expressions={"r": expr}, stop_on_error=False)
-        deadline = None if timeout is None else time.monotonic() + timeout
-        interrupted = False
-        while True:
-            wait = 1.0 if deadline is None else max(0.05, min(1.0, deadline - time.monotonic()))
-            try:
-                msg = await ensure_async(kc.shell_channel.get_msg(timeout=wait))
-            except queue.Empty:
-                if not await ensure_async(self.km.is_alive()):
-                    raise KernelDied("the kernel died while it ran the student's code") from None
-                if deadline is not None and time.monotonic() >= deadline:
-                    if interrupted:
-                        raise UnresponsiveKernelError() from None
-                    await ensure_async(self.km.interrupt_kernel())
-                    interrupted = True
-                    deadline = time.monotonic() + 15  # a grace period for the reply
-                continue
-            if msg.get("parent_header", {}).get("msg_id") == msg_id:
-                break
-        await self._drain_iopub()
-        if interrupted:
-            raise KernelTimeout("the student's code did not finish within the time limit")
-        content = msg.get("content", {})
-        value = (content.get("user_expressions") or {}).get("r")
-        if content.get("status") != "ok" or not isinstance(value, dict):
-            raise BadReply(f"the kernel did not answer the request ({content.get('status')})")
-        if value.get("status") != "ok":
-            raise BadReply(f"the kernel could not evaluate the request "
-                           f"({value.get('ename')}: {str(value.get('evalue'))[:200]})")
-        return (value.get("data") or {}).get(MIME)
+    # -- the link -------------------------------------------------------------------------------
+    def _transport(self):
+        return _KernelTransport(self)
 
     async def _drain_iopub(self):
         import queue
 
         from jupyter_core.utils import ensure_async
 
-        for _ in range(100000):  # what the student's code printed during the call: dropped
+        for _ in range(100000):  # what the student's code printed during the calls: dropped
             try:
                 await ensure_async(self.kc.iopub_channel.get_msg(timeout=0))
             except queue.Empty:
@@ -705,3 +662,176 @@ class SanitizeOutputs(NbGraderPreprocessor):
         if removed:
             _rl101_meta(nb)["unsafe_outputs_removed"] = removed
         return nb, resources
+
+
+class _KernelTransport:
+    """The data link of :mod:`rl101.instructor.trusted` to the kernel of a
+    :class:`TwoProcessExecute`: per test cell, one silent ``execute_request`` starts
+    :func:`rl101._remote.serve_socket` in the kernel's main thread, and the requests travel
+    over a Unix socket (relayed into the sandbox by its launcher): a round trip costs well
+    under a millisecond, where an ``execute_request`` costs about ten."""
+
+    CONNECT_TIMEOUT = 60.0
+    GRACE = 15.0  # after an interrupt, how long the reply may take before the kernel is lost
+
+    def __init__(self, ex: TwoProcessExecute):
+        self.ex = ex
+        self.sock = None
+        self.msg_id = None
+
+    def _path(self) -> tuple[str, str]:
+        from rl101.instructor.sandbox import KERNEL_DIR, RPC_SOCKET, rpc_socket_path
+
+        return rpc_socket_path(self.ex.km.connection_file), f"{KERNEL_DIR}/{RPC_SOCKET}"
+
+    def _open(self) -> None:
+        import socket
+        import time
+
+        from rl101.instructor.trusted import BadReply, KernelDied
+
+        host, inner = self._path()
+        expr = ('__import__("rl101._remote", fromlist=["serve_socket"])'
+                f".serve_socket({[inner, host]!r})")
+        self.msg_id = self.ex.kc.execute("", silent=True, store_history=False,
+                                         allow_stdin=False, user_expressions={"r": expr},
+                                         stop_on_error=False)
+        deadline = time.monotonic() + self.CONNECT_TIMEOUT
+        while True:
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                sock.connect(host)
+                break
+            except (FileNotFoundError, ConnectionRefusedError):
+                sock.close()
+            reply = self._reply(0.05)
+            if reply is not None:  # the kernel answered before listening: it cannot serve
+                self.msg_id = None
+                value = (reply.get("content", {}).get("user_expressions") or {}).get("r", {})
+                raise BadReply("the kernel did not open the grader's link "
+                               f"({value.get('ename')}: {str(value.get('evalue'))[:200]})")
+            if time.monotonic() > deadline:
+                if not self._alive():
+                    raise KernelDied("the kernel died")
+                raise BadReply("the kernel did not open the grader's link in time")
+        self.sock = sock
+
+    def _alive(self) -> bool:
+        from jupyter_core.utils import ensure_async
+        from nbclient.util import run_sync
+
+        async def alive():
+            return await ensure_async(self.ex.km.is_alive())
+
+        return run_sync(alive)()
+
+    def _reply(self, timeout: float):
+        """The kernel's reply to the serving request, if it comes within ``timeout``."""
+        import queue
+
+        from jupyter_core.utils import ensure_async
+        from nbclient.util import run_sync
+
+        async def get():
+            import time
+
+            end = time.monotonic() + timeout
+            while True:
+                try:
+                    msg = await ensure_async(self.ex.kc.shell_channel.get_msg(
+                        timeout=max(0.0, end - time.monotonic())))
+                except queue.Empty:
+                    return None
+                if msg.get("parent_header", {}).get("msg_id") == self.msg_id:
+                    return msg
+
+        return run_sync(get)()
+
+    def _recv(self, n: int) -> bytes | None:
+        chunks, got = [], 0
+        while got < n:
+            chunk = self.sock.recv(min(n - got, 1 << 20))
+            if not chunk:
+                return None
+            chunks.append(chunk)
+            got += len(chunk)
+        return b"".join(chunks)
+
+    def exchange(self, raw: bytes, timeout: float | None) -> dict:
+        import socket
+        import struct
+
+        from rl101.instructor.trusted import MAX_REPLY_CHARS, BadReply, KernelDied, KernelTimeout
+
+        if self.sock is None:
+            self._open()
+        self.sock.settimeout(timeout)
+        interrupted = False
+        try:
+            self.sock.sendall(struct.pack(">I", len(raw)) + raw)
+            while True:
+                try:
+                    head = self._recv(4)
+                    break
+                except (TimeoutError, socket.timeout):
+                    if interrupted:
+                        self._lose()
+                        raise UnresponsiveKernelError() from None
+                    from jupyter_core.utils import ensure_async
+                    from nbclient.util import run_sync
+
+                    async def interrupt():
+                        await ensure_async(self.ex.km.interrupt_kernel())
+
+                    run_sync(interrupt)()
+                    interrupted = True
+                    self.sock.settimeout(self.GRACE)
+            if head is None:
+                self._lose()
+                if not self._alive():
+                    raise KernelDied("the kernel died while it ran the student's code")
+                raise BadReply("the kernel closed the grader's link")
+            (n,) = struct.unpack(">I", head)
+            if n > MAX_REPLY_CHARS:
+                self._lose()
+                raise BadReply(f"a reply of {n} bytes is more than the grader accepts")
+            self.sock.settimeout(max(timeout or 0, 60))
+            body = self._recv(n)
+        except (BrokenPipeError, ConnectionResetError):
+            self._lose()
+            if not self._alive():
+                raise KernelDied("the kernel died while it ran the student's code") from None
+            raise BadReply("the kernel closed the grader's link") from None
+        if body is None:
+            self._lose()
+            raise BadReply("the kernel's reply was cut short")
+        if interrupted:
+            raise KernelTimeout("the student's code did not finish within the time limit")
+        try:
+            payload = json.loads(body)
+        except ValueError:
+            raise BadReply("the kernel's reply is not JSON") from None
+        return payload
+
+    def _lose(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+        self.sock = None
+
+    def close(self) -> None:
+        """End the cell's requests: the kernel's serving request returns."""
+        import struct
+
+        if self.sock is None:
+            return
+        try:
+            self.sock.sendall(struct.pack(">I", 3) + b"end")
+        except OSError:
+            pass
+        self._lose()
+        if self.msg_id is not None:
+            self._reply(30.0)
+            self.msg_id = None
+        from nbclient.util import run_sync
+
+        run_sync(self.ex._drain_iopub)()

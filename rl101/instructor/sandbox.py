@@ -85,6 +85,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import hashlib
 import json
 import os
@@ -104,6 +105,19 @@ KERNELSPEC_PREFIX_ENV = "RL101_KERNELSPEC_PREFIX"
 
 # Inside the sandbox: the tmpfs that holds the kernel's connection file and sockets.
 KERNEL_DIR = "/run/rl101-kernel"
+# The name, in KERNEL_DIR, of the socket the kernel serves the test cells' data link on
+# (rl101._remote.serve_socket); the launcher relays it to rpc_socket_path(connection file).
+RPC_SOCKET = "rpc"
+
+
+def rpc_socket_path(connection_file: str | os.PathLike) -> str:
+    """The grader's end of a kernel's data link: a Unix socket next to its connection file
+    (or in the temporary directory, where that path would be too long for a socket)."""
+    path = os.path.abspath(os.fspath(connection_file)) + ".rpc"
+    if len(path.encode()) > 100:
+        digest = hashlib.sha256(path.encode()).hexdigest()[:16]
+        path = os.path.join(tempfile.gettempdir(), f"rl101-rpc-{digest}.sock")
+    return path
 _CHANNELS = ("shell", "iopub", "stdin", "control", "hb")
 # Address space allowed beyond memory_mb: shared libraries, thread stacks and malloc arenas.
 _AS_HEADROOM_MB = 2048
@@ -583,8 +597,9 @@ class _Relay:
     mind). It reaches the sockets as ``/proc/<sandbox pid>/root/<KERNEL_DIR>/k-<n>``.
     """
 
-    def __init__(self, info: dict):
+    def __init__(self, info: dict, rpc_path: str | None = None):
         self.info = info
+        self.rpc_path = rpc_path  # the grader's end of the test cells' data link
         self.servers: list[asyncio.base_events.Server] = []
         self.tasks: set[asyncio.Task] = set()
         self.root: str | None = None  # /proc/<pid>/root of the sandbox, once bwrap says
@@ -606,6 +621,12 @@ class _Relay:
             else:
                 raise SandboxError(f"unsupported kernel transport {transport!r}")
             self.servers.append(server)
+        if self.rpc_path:
+            # the data link of rl101.instructor.trusted: the kernel listens on KERNEL_DIR/rpc
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.rpc_path)
+            self.servers.append(await asyncio.start_unix_server(self._handler(RPC_SOCKET),
+                                                                path=self.rpc_path))
 
     def _handler(self, n: int):
         async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -620,14 +641,15 @@ class _Relay:
 
         return handle
 
-    async def _forward(self, reader, writer, n: int) -> None:
+    async def _forward(self, reader, writer, n) -> None:
+        name = n if isinstance(n, str) else f"k-{n}"
         inner = None
         for _ in range(3000):  # the kernel may not be listening yet: retry for ~60 s
             if self.child_done.is_set():
                 break
             if self.root is not None:
                 try:
-                    inner = await asyncio.open_unix_connection(f"{self.root}{KERNEL_DIR}/k-{n}")
+                    inner = await asyncio.open_unix_connection(f"{self.root}{KERNEL_DIR}/{name}")
                     break
                 except (FileNotFoundError, ConnectionRefusedError):
                     pass
@@ -643,6 +665,9 @@ class _Relay:
             server.close()
         for task in list(self.tasks):
             task.cancel()
+        if self.rpc_path:
+            with contextlib.suppress(OSError):
+                os.unlink(self.rpc_path)
         if self.info.get("transport") == "ipc":
             for ch in _CHANNELS:
                 try:
@@ -694,9 +719,10 @@ def _grader_pid() -> int:
     return int(value) if value.isdigit() and int(value) > 1 else os.getppid()
 
 
-async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int:
+async def _serve(argv_for, connection: bytes, info: dict, policy: Policy,
+                 rpc_path: str | None = None) -> int:
     parent = _grader_pid()
-    relay = _Relay(info)
+    relay = _Relay(info, rpc_path=rpc_path)
     await relay.start()
     loop = asyncio.get_running_loop()
     conn_r, conn_w = os.pipe()
@@ -770,7 +796,8 @@ def launch(args: argparse.Namespace) -> int:
                                  connection_fd=connection_fd, info_fd=info_fd)
 
         argv_for(0, 1)  # refuse (SandboxError) before listening on anything
-        return asyncio.run(_serve(argv_for, json.dumps(inner).encode(), info, policy))
+        return asyncio.run(_serve(argv_for, json.dumps(inner).encode(), info, policy,
+                                  rpc_path=rpc_socket_path(connection_file)))
     except SandboxError as exc:
         print(f"rl101.instructor.sandbox: refusing to start the kernel: {exc}", file=sys.stderr)
         return 70

@@ -35,7 +35,6 @@ import io
 import keyword
 import time
 from collections import namedtuple
-from collections.abc import Callable
 from typing import Any
 
 import cloudpickle
@@ -311,29 +310,30 @@ def _torch_if_loaded():
 
 
 class Link:
-    """Requests to one kernel: ``send(expression, timeout) -> reply payload (dict)``.
+    """Requests to one kernel through ``transport``.
 
-    ``send`` is given by the executor (it evaluates the expression in the kernel and returns
-    the :data:`rl101._remote.MIME` part of the result, or raises :class:`KernelTimeout` /
-    :class:`KernelDied`); ``deadline`` (``time.monotonic()``) bounds every request of the
-    current cell.
+    ``transport.exchange(raw_request, timeout)`` delivers a pickled request to
+    :mod:`rl101._remote` in the kernel and returns the reply payload (a dict decoded from JSON),
+    or raises :class:`KernelTimeout` / :class:`KernelDied`; ``transport.close()`` ends a cell's
+    requests. ``deadline`` (``time.monotonic()``) bounds every request of the current cell.
     """
 
-    def __init__(self, send: Callable[[str, float], dict]):
-        self._send = send
+    def __init__(self, transport):
+        self.transport = transport
         self.deadline: float | None = None
         self.calls = 0
+
+    def close(self) -> None:
+        self.transport.close()
 
     def request(self, op: str, *, leaves=(), **fields) -> dict:
         blob = io.BytesIO()
         _Pickler(blob, protocol=5).dump({"op": op, **fields})
-        expr = ('__import__("rl101._remote", fromlist=["serve"]).serve("'
-                + base64.b64encode(blob.getvalue()).decode("ascii") + '")')
         timeout = None if self.deadline is None else max(0.0, self.deadline - time.monotonic())
         if timeout is not None and timeout <= 0:
             raise KernelTimeout("the cell's time limit was reached")
         self.calls += 1
-        payload = self._send(expr, timeout)
+        payload = self.transport.exchange(blob.getvalue(), timeout)
         if not isinstance(payload, dict):
             raise BadReply("the kernel's reply is not a JSON object")
         if "raise" in payload:
@@ -576,7 +576,9 @@ class TrustedCells:
         except (KernelDied, KeyboardInterrupt):
             raise
         except BaseException as exc:  # noqa: BLE001 - a failed test, whatever it raised
-            return out.getvalue(), exc
-        finally:
             self.link.deadline = None
+            self.link.close()
+            return out.getvalue(), exc
+        self.link.deadline = None
+        self.link.close()
         return out.getvalue(), None
