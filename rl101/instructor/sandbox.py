@@ -36,11 +36,44 @@ inside `bubblewrap <https://github.com/containers/bubblewrap>`_ (Debian/Ubuntu p
 * **no privileges**: all capabilities dropped (bubblewrap keeps them for root unless told), no
   nested user namespaces, own PID namespace (every process the student starts dies with the
   kernel), own IPC and UTS namespaces, a cleaned environment (no tokens in ``os.environ``);
+* **no tells**: nothing in the kernel's environment says that it is being graded: no
+  ``RL101_*`` variable at all (not even the instructor's ``RL101_REVEAL_ANSWERS``: the trusted
+  grader reads that itself), the host's own host name (the UTS namespace starts as a copy),
+  ``HOME``, ``USER`` and ``LOGNAME`` set as in an ordinary session;
 * **resource limits**: memory (``memory_mb`` of data per process: a memory bomb gets
   ``MemoryError``; the address space gets 2 GiB more for shared libraries: an idle kernel that
   imported torch and trained a small network maps about 1.5 GiB, 0.4 GiB of it data), CPU
-  time (``cpu_seconds`` for the kernel's life; the per-cell wall-clock limit is nbgrader's
-  ``Execute.timeout``), file size, no core dumps.
+  time (``cpu_seconds`` per process; the kernel is killed when it runs out), wall-clock time
+  (``wall_seconds`` for the kernel's whole life, default an hour: the launcher kills the
+  sandbox then, so a kernel that sleeps, which never reaches its CPU limit, still ends; the
+  per-cell limit is nbgrader's ``Execute.timeout``), file size, no core dumps, and the number
+  of processes *and threads* of the whole submission (``max_procs``, default 256: a fork bomb
+  gets ``BlockingIOError`` / ``EAGAIN`` and the kernel and grader go on). The process cap is a
+  per-kernel cgroup (``pids.max``; with cgroup v2, also ``memory.max`` and ``cpu.max`` where
+  those controllers are delegated), made by the launcher next to its own cgroup and removed
+  when the kernel ends: cgroup v2 where the ``pids`` controller is enabled for the launcher's
+  cgroup's children, else the cgroup v1 ``pids`` hierarchy. Without a writable cgroup it falls
+  back to ``RLIMIT_NPROC``, set *inside* the sandbox (so it counts the sandbox's own user
+  namespace only, not every process of the grader's user), which binds only when the grader
+  is not root: the kernel runs as the grader's uid, and Linux exempts uid 0 (mapped to
+  root by bubblewrap's user namespace, ``--uid`` included) from ``RLIMIT_NPROC``. A root grader
+  without a writable cgroup has no process cap, and says so on stderr (``check`` too).
+  Measured on the development machine (Linux 6.18, root in a container, cgroup v1 with a
+  cgroup v2 ``unified`` mount that has no controllers): the v1 ``pids`` hierarchy works and is
+  used; ``RLIMIT_NPROC`` does not bind root, inside or outside the user namespace, with or
+  without ``--uid``; it binds a grader that runs as another uid (a setuid drop before
+  ``bwrap`` works too, but the kernel could then no longer read submissions and environments
+  that only root may read, and its count would be shared by every kernel of that uid, so the
+  launcher does not drop privileges).
+
+Teardown: a sandboxed kernel never outlives its grader. jupyter_client starts the launcher in
+a session of its own, so the launcher watches the grader (``JPY_PARENT_PID``) and kills the
+sandbox as soon as the grader is gone (SIGKILL, the OOM killer, a closed terminal: SIGHUP
+kills the grader, and the launcher too if it gets one), *then* says so on stderr: that stderr
+is often a pipe whose reader died with the grader, or a closed terminal, and no failed write
+(``EPIPE``, ``EIO``; SIGPIPE is ignored) stops the teardown. bwrap runs with
+``--die-with-parent``, so a launcher killed outright takes the sandbox with it, and the
+sandbox's PID namespace takes every process the student started.
 
 The kernel is an ordinary Jupyter kernelspec whose ``argv`` is
 ``[python, "-m", "rl101.instructor.sandbox", "launch", <policy options>, "--",
@@ -65,7 +98,7 @@ Command line::
     python -m rl101.instructor.sandbox check --kernel NAME # ... and does that kernelspec run code?
     python -m rl101.instructor.sandbox mounts [--course-root course]  # what a kernel sees
     python -m rl101.instructor.sandbox install --course-root course [--memory-mb 2048] \
-        [--cpu-seconds 600]
+        [--cpu-seconds 600] [--wall-seconds 3600] [--max-procs 256]
     python -m rl101.instructor.sandbox launch [policy options] -- CONNECTION_FILE [kernel args]
 
 Other packages installed in editable mode (a ``.pth`` file or finder pointing outside
@@ -74,11 +107,13 @@ needs them.
 
 What the sandbox does not stop: code inside the kernel still sees what it is given (its own
 submission, the files nbgrader copies next to it from ``source/<assignment>/``, the Python
-installation, ``rl101``, the system's programs and libraries), can fork (each process has its
-own limits, there is no cgroup, and ``RLIMIT_NPROC`` does not bind root), and can manipulate its
-own kernel and outputs (IPython hooks, ``sys.excepthook``, printing what the hidden tests send
-it): that is the business of the grading code (``rl101.grading``,
-``rl101.instructor.nbgrader_ext``), not of the sandbox.
+installation, ``rl101``, the system's programs and libraries), can fork up to ``max_procs``
+(without a writable cgroup, as root: without end; the memory and CPU limits are per process
+unless cgroup v2 delegates ``memory`` and ``cpu``), can tell from its working directory
+(``autograded/<student>/<assignment>``), its read-only file system and its missing network
+that it is not on a student's laptop, and can manipulate its own kernel and outputs (IPython
+hooks, ``sys.excepthook``, printing what the hidden tests send it): that is the business of
+the grading code (``rl101.grading``, ``rl101.instructor.nbgrader_ext``), not of the sandbox.
 """
 
 from __future__ import annotations
@@ -128,8 +163,7 @@ SCRATCH_HOME = "/tmp/home"
 # Environment variables passed through into the sandbox (everything else is dropped).
 _ENV_KEEP = {"PATH", "LANG", "LANGUAGE", "TZ", "TERM", "USER", "LOGNAME", "VIRTUAL_ENV",
              "JPY_SESSION_NAME", "MPLBACKEND", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-             "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-             "RL101_REVEAL_ANSWERS"}  # rl101.grading.REVEAL_ENV: the instructor's reveal setting
+             "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"}
 _ENV_KEEP_PREFIXES = ("LC_", "PYTHON")
 _ENV_DROP = {UNSAFE_ENV, "PYTHONSTARTUP", "PYTHONINSPECT", "JPY_PARENT_PID",
              "PYTHONPYCACHEPREFIX"}
@@ -155,8 +189,11 @@ class Policy:
     kernel's working directory is always mounted (read-only unless ``writable_cwd``) and must
     not itself be a hidden path. ``memory_mb``: data (heap) limit of each sandboxed process;
     ``cpu_seconds``: CPU-time limit of each sandboxed process (the kernel is killed when it
-    runs out); ``tmp_mb``: size of the private ``/tmp``; ``threads``: default BLAS / OpenMP
-    thread count.
+    runs out); ``wall_seconds``: wall-clock limit of the whole kernel (the launcher kills the
+    sandbox then); ``max_procs``: processes and threads of the whole sandbox together (a
+    per-kernel cgroup's ``pids.max``; without a writable cgroup ``RLIMIT_NPROC`` inside the
+    sandbox, which does not bind root: see the module docstring); ``tmp_mb``: size of the
+    private ``/tmp``; ``threads``: default BLAS / OpenMP thread count.
     """
 
     hide: tuple[str, ...] = ()
@@ -171,11 +208,14 @@ class Policy:
     #: sets it to :func:`rl101.instructor.kernel_view.ensure_view`: the package without its
     #: reference implementations and instructor tooling)
     package_view: str = ""
+    wall_seconds: int = 3600
+    max_procs: int = 256
 
     def to_args(self) -> list[str]:
         args = ["--memory-mb", str(self.memory_mb), "--cpu-seconds", str(self.cpu_seconds),
                 "--tmp-mb", str(self.tmp_mb), "--file-mb", str(self.file_mb),
-                "--threads", str(self.threads)]
+                "--threads", str(self.threads), "--wall-seconds", str(self.wall_seconds),
+                "--max-procs", str(self.max_procs)]
         for p in self.hide:
             args += ["--hide", p]
         for p in self.expose:
@@ -484,7 +524,7 @@ def _sandbox_env(policy: Policy) -> dict[str, str]:
                 "JUPYTER_RUNTIME_DIR": f"{home}/.local/share/jupyter/runtime",
                 "TORCH_HOME": f"{home}/.cache/torch", "TMPDIR": "/tmp",
                 "HYPOTHESIS_STORAGE_DIRECTORY": f"{home}/.hypothesis",
-                "PYTHONDONTWRITEBYTECODE": "1", "RL101_SANDBOXED": "1",
+                "PYTHONDONTWRITEBYTECODE": "1",
                 # ipykernel watches JPY_PARENT_PID; the grader's pid means nothing in the
                 # sandbox's PID namespace, and 1 switches the watch off (the launcher watches
                 # the grader instead, _watch_parent, and --die-with-parent follows the
@@ -494,8 +534,16 @@ def _sandbox_env(policy: Policy) -> dict[str, str]:
 
     if site.ENABLE_USER_SITE and os.path.isdir(site.getusersitepackages()):
         env["PYTHONUSERBASE"] = site.getuserbase()  # HOME moved: keep the host's user site
-    env.setdefault("USER", "student")  # no /etc/passwd inside: getpass.getuser() reads these
+    if "USER" not in env:  # no /etc/passwd inside: getpass.getuser() reads these
+        try:
+            import pwd
+
+            env["USER"] = pwd.getpwuid(os.getuid()).pw_name
+        except (ImportError, KeyError):
+            env["USER"] = env.get("LOGNAME", "user")
     env.setdefault("LOGNAME", env["USER"])
+    # nothing that names this project: a kernel must not be able to tell that it is graded
+    env = {k: v for k, v in env.items() if not k.startswith("RL101")}
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                 "NUMEXPR_NUM_THREADS"):
         env.setdefault(var, str(policy.threads))
@@ -521,8 +569,8 @@ def bwrap_command(kernel_argv: list[str], *, policy: Policy, cwd: str,
         if bw.disable_userns:
             args.append("--disable-userns")
     args += ["--unshare-pid", "--unshare-net", "--unshare-ipc", "--unshare-uts",
-             "--unshare-cgroup-try", "--die-with-parent", "--cap-drop", "ALL",
-             "--hostname", "rl101-sandbox"]
+             "--unshare-cgroup-try", "--die-with-parent", "--cap-drop", "ALL"]
+    # (no --hostname: the new UTS namespace keeps the host's name, not one that says "graded")
     if info_fd is not None:
         args += ["--info-fd", str(info_fd)]
     fs, remount = _mount_plan(policy, cwd, bw)
@@ -553,6 +601,163 @@ def _set_limits(policy: Policy) -> None:
     resource.setrlimit(resource.RLIMIT_CPU, (policy.cpu_seconds, policy.cpu_seconds + 5))
     resource.setrlimit(resource.RLIMIT_FSIZE, (policy.file_mb * mb, policy.file_mb * mb))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+
+
+# RLIMIT_NPROC set inside the sandbox, once bwrap has made its user namespace: the count is then
+# that namespace's own (set on bwrap itself, it would count every process of the grader's uid).
+_NPROC_SHIM = ("import os, resource, sys; n = int(sys.argv[1]); "
+               "resource.setrlimit(resource.RLIMIT_NPROC, (n, n)); "
+               "os.execv(sys.argv[2], sys.argv[2:])")
+_CGROUP_PREFIX = "rl101-kernel-"
+
+
+class Cgroup:
+    """A per-kernel cgroup that caps the sandbox's processes (``pids.max``), made next to the
+    launcher's own cgroup: cgroup v2 where the ``pids`` controller is enabled for its children
+    (then ``memory.max`` and ``cpu.max`` too where delegated), else the cgroup v1 ``pids``
+    hierarchy. :meth:`create` returns ``None`` where neither is there and writable."""
+
+    def __init__(self, path: str, version: int):
+        self.path, self.version = path, version
+
+    @staticmethod
+    def _bases() -> list[tuple[int, str]]:
+        """(version, directory of this process's cgroup) for a v2 mount and a v1 pids one."""
+        own: dict[str, str] = {}
+        try:
+            for line in Path("/proc/self/cgroup").read_text().splitlines():
+                _, controllers, path = line.split(":", 2)
+                for c in controllers.split(",") if controllers else [""]:
+                    own[c] = path
+        except (OSError, ValueError):
+            return []
+        found: list[tuple[int, str]] = []
+        try:
+            lines = Path("/proc/self/mountinfo").read_text().splitlines()
+        except OSError:
+            return []
+        for line in lines:
+            left, _, right = line.partition(" - ")
+            fields, rfields = left.split(), right.split()
+            if len(fields) < 5 or len(rfields) < 3:
+                continue
+            root, mount, fstype, options = fields[3], fields[4], rfields[0], rfields[2]
+            key = "" if fstype == "cgroup2" else "pids" if (
+                fstype == "cgroup" and "pids" in options.split(",")) else None
+            if key is None or key not in own:
+                continue
+            rel = own[key]
+            if root != "/" and _is_within(rel, root):
+                rel = rel[len(root.rstrip("/")):] or "/"
+            found.append((2 if key == "" else 1, os.path.normpath(mount + "/" + rel)))
+        return sorted(found)[::-1]  # v2 first
+
+    @classmethod
+    def create(cls, policy: Policy) -> Cgroup | None:
+        for version, base in cls._bases():
+            if version == 2:
+                try:
+                    enabled = Path(base, "cgroup.subtree_control").read_text().split()
+                except OSError:
+                    continue
+                if "pids" not in enabled:
+                    continue
+            cls._sweep(base)
+            path = os.path.join(base, f"{_CGROUP_PREFIX}{os.getpid()}-{os.urandom(3).hex()}")
+            try:
+                os.mkdir(path)
+            except OSError:
+                continue
+            group = cls(path, version)
+            try:
+                group._write("pids.max", str(policy.max_procs))
+            except OSError:
+                group.remove(wait=0)
+                continue
+            if version == 2:
+                # the whole sandbox: its data, its /tmp (tmpfs pages count) and the headroom
+                total = (policy.memory_mb + policy.tmp_mb + _AS_HEADROOM_MB) * 2**20
+                for name, value in (("memory.max", str(total)),
+                                    ("memory.swap.max", "0"),
+                                    ("cpu.max", f"{100000 * max(policy.threads, 1)} 100000")):
+                    if os.path.exists(os.path.join(path, name)):
+                        try:
+                            group._write(name, value)
+                        except OSError:
+                            pass
+            return group
+        return None
+
+    @staticmethod
+    def _sweep(base: str) -> None:
+        """Remove the empty groups of launchers that were killed outright (no cleanup ran)."""
+        try:
+            names = os.listdir(base)
+        except OSError:
+            return
+        for name in names:
+            if name.startswith(_CGROUP_PREFIX):
+                pid = name[len(_CGROUP_PREFIX):].split("-")[0]
+                if pid.isdigit() and not os.path.exists(f"/proc/{pid}"):
+                    try:
+                        os.rmdir(os.path.join(base, name))
+                    except OSError:
+                        pass
+
+    def _write(self, name: str, value: str) -> None:
+        with open(os.path.join(self.path, name), "w") as f:
+            f.write(value)
+
+    def enter(self) -> None:
+        """Move the calling process into the group (in the child, before it execs bwrap)."""
+        self._write("cgroup.procs", "0")
+
+    def pids(self) -> list[int]:
+        try:
+            return [int(x) for x in Path(self.path, "cgroup.procs").read_text().split()]
+        except (OSError, ValueError):
+            return []
+
+    def kill(self) -> None:
+        """SIGKILL everything in the group (cgroup v2's ``cgroup.kill`` where there is one)."""
+        try:
+            self._write("cgroup.kill", "1")
+            return
+        except OSError:
+            pass
+        for pid in self.pids():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+    def remove(self, wait: float = 5.0) -> None:
+        """Kill what is left in the group and remove it (retrying while processes exit)."""
+        import time
+
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                os.rmdir(self.path)
+                return
+            except FileNotFoundError:
+                return
+            except OSError:
+                if time.monotonic() >= deadline:
+                    return
+            self.kill()
+            time.sleep(0.05)
+
+
+def process_cap(policy: Policy | None = None) -> str:
+    """How ``max_procs`` is enforced here, in words (``check`` prints it)."""
+    group = Cgroup.create(policy or Policy())
+    if group is not None:
+        group.remove()
+        return f"cgroup v{group.version} pids.max ({os.path.dirname(group.path)})"
+    if os.geteuid() == 0:
+        return "NONE: no writable cgroup, and RLIMIT_NPROC does not bind root"
+    return "RLIMIT_NPROC inside the sandbox (no writable cgroup)"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -665,25 +870,58 @@ async def _read_info(relay: _Relay, fd: int) -> None:
     try:
         relay.root = f"/proc/{int(json.loads(data)['child-pid'])}/root"
     except (ValueError, KeyError, TypeError):
-        print(f"rl101.instructor.sandbox: bwrap gave no sandbox pid: {data!r}", file=sys.stderr)
+        _say(f"bwrap gave no sandbox pid: {data!r}")
 
 
-async def _watch_parent(proc, parent: int, every: float = 1.0) -> None:
+def _say(message: str) -> None:
+    """Tell the grader's stderr, if anyone still reads it: the launcher's stderr is often a pipe
+    whose reader is gone (the grader was killed) or a closed terminal, and a failed write
+    (``EPIPE``, ``EIO``, a closed stream) must never stop what comes after it."""
+    try:
+        print(f"rl101.instructor.sandbox: {message}", file=sys.stderr, flush=True)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _kill(proc, group: Cgroup | None) -> None:
+    """SIGKILL the sandbox: bwrap (its PID namespace goes with it) and the cgroup's members."""
+    if proc.returncode is None:
+        try:
+            proc.kill()
+        except ProcessLookupError:
+            pass
+    if group is not None:
+        group.kill()
+
+
+async def _watch_parent(proc, parent: int, every: float = 0.5,
+                        group: Cgroup | None = None) -> None:
     """Kill the sandbox when the process that started this launcher is gone.
 
     jupyter_client starts the launcher in a session of its own, so a grading process that is
-    killed (SIGKILL, the OOM killer, a Dask worker taken down mid-shard) does not take it along;
-    bwrap's ``--die-with-parent`` only follows the launcher. Without this watch such a kernel
-    would run on, orphaned, until the machine is rebooted (ipykernel's own watch of
-    ``JPY_PARENT_PID`` cannot see the grader from inside the sandbox's PID namespace).
+    killed (SIGKILL, the OOM killer, a Dask worker taken down mid-shard, its terminal closed)
+    does not take it along; bwrap's ``--die-with-parent`` only follows the launcher. Without this
+    watch such a kernel would run on, orphaned, until the machine is rebooted (ipykernel's own
+    watch of ``JPY_PARENT_PID`` cannot see the grader from inside the sandbox's PID namespace).
+    The kill comes first, the message after it: the grader's stderr died with the grader.
     """
     while proc.returncode is None:
         await asyncio.sleep(every)
         if os.getppid() != parent and proc.returncode is None:
-            print("rl101.instructor.sandbox: the grading process is gone; stopping the kernel",
-                  file=sys.stderr)
-            proc.kill()
+            _kill(proc, group)
+            _say("the grading process is gone; stopped the kernel")
             return
+
+
+async def _wall_clock(proc, seconds: float, group: Cgroup | None = None) -> None:
+    """Kill the sandbox once it has run for ``seconds`` (a kernel that sleeps never reaches its
+    CPU limit); no limit when ``seconds`` is 0."""
+    if seconds <= 0:
+        return
+    await asyncio.sleep(seconds)
+    if proc.returncode is None:
+        _kill(proc, group)
+        _say(f"the kernel ran for its {seconds:g} s wall-clock limit; stopped it")
 
 
 def _grader_pid() -> int:
@@ -694,7 +932,8 @@ def _grader_pid() -> int:
     return int(value) if value.isdigit() and int(value) > 1 else os.getppid()
 
 
-async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int:
+async def _serve(argv_for, connection: bytes, info: dict, policy: Policy,
+                 group: Cgroup | None = None) -> int:
     parent = _grader_pid()
     relay = _Relay(info)
     await relay.start()
@@ -707,22 +946,35 @@ async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int
         os.close(conn_w)
     argv = argv_for(conn_r, info_w)
     if os.environ.get("RL101_SANDBOX_DEBUG") == "1":
-        print("rl101.instructor.sandbox:", " ".join(argv), file=sys.stderr)
+        _say(" ".join(argv))
+
+    def prepare() -> None:  # in the child, before it execs bwrap
+        if group is not None:
+            group.enter()
+        _set_limits(policy)
+
     # bwrap gets its own process group: a signal for the launcher's group (a stray SIGINT) must
     # not kill it; --die-with-parent still takes the sandbox down when the launcher dies.
     try:
         proc = await asyncio.create_subprocess_exec(
-            *argv, preexec_fn=lambda: _set_limits(policy), process_group=0,
-            pass_fds=(conn_r, info_w))
+            *argv, preexec_fn=prepare, process_group=0, pass_fds=(conn_r, info_w))
+    except (OSError, subprocess.SubprocessError) as exc:
+        await relay.close()
+        _say(f"could not start the sandbox: {exc}")
+        return 70
     finally:
         os.close(conn_r)
         os.close(info_w)
     info_task = asyncio.ensure_future(_read_info(relay, info_r))
-    watch_task = asyncio.ensure_future(_watch_parent(proc, parent))
+    watch_task = asyncio.ensure_future(_watch_parent(proc, parent, group=group))
+    wall_task = asyncio.ensure_future(_wall_clock(proc, policy.wall_seconds, group))
 
     def stop(sig: int) -> None:
-        if proc.returncode is None:
-            proc.send_signal(signal.SIGKILL if sig != signal.SIGTERM else signal.SIGTERM)
+        if sig == signal.SIGTERM:
+            if proc.returncode is None:
+                proc.send_signal(signal.SIGTERM)
+        else:  # SIGHUP: the terminal or session the launcher belongs to is gone
+            _kill(proc, group)
 
     # Interrupts reach the kernel as messages (interrupt_mode "message"); a SIGINT sent to the
     # whole process group must not kill bwrap (and with it the kernel).
@@ -733,22 +985,26 @@ async def _serve(argv_for, connection: bytes, info: dict, policy: Policy) -> int
     relay.child_done.set()
     info_task.cancel()
     watch_task.cancel()
+    wall_task.cancel()
     await relay.close()
     return rc if rc >= 0 else 128 - rc
 
 
 def launch(args: argparse.Namespace) -> int:
     """Start the kernel named by the connection file inside the sandbox (kernelspec entry)."""
+    # A write to a dead pipe must raise (and be ignored: _say), never kill the launcher before
+    # it has torn the sandbox down (Python ignores SIGPIPE already; say so where it matters).
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
     policy = Policy(hide=tuple(args.hide), expose=tuple(args.expose), memory_mb=args.memory_mb,
                     cpu_seconds=args.cpu_seconds, tmp_mb=args.tmp_mb, file_mb=args.file_mb,
-                    threads=args.threads, writable_cwd=args.writable_cwd)
+                    threads=args.threads, writable_cwd=args.writable_cwd,
+                    wall_seconds=args.wall_seconds, max_procs=args.max_procs)
     connection_file, kernel_args = args.connection_file, list(args.kernel_args)
     kernel = [sys.executable, "-m", "ipykernel_launcher"]
 
     if os.environ.get(UNSAFE_ENV) == "1":
-        print(f"rl101.instructor.sandbox: WARNING: {UNSAFE_ENV}=1, running the kernel WITHOUT a "
-              "sandbox "
-              "(student code can read the whole course and use the network)", file=sys.stderr)
+        _say(f"WARNING: {UNSAFE_ENV}=1, running the kernel WITHOUT a sandbox (student code can "
+             "read the whole course and use the network; no wall-clock or process limit)")
         _set_limits(policy)
         os.execv(sys.executable, [*kernel, "-f", connection_file, *kernel_args])
 
@@ -764,15 +1020,27 @@ def launch(args: argparse.Namespace) -> int:
         from rl101.instructor import kernel_view
 
         policy = replace(policy, package_view=str(kernel_view.ensure_view()))
+        group = Cgroup.create(policy)
+        if group is None:  # the process cap falls back to RLIMIT_NPROC (not binding root)
+            kernel_argv = [sys.executable, "-c", _NPROC_SHIM, str(policy.max_procs),
+                           *kernel_argv]
+            if os.geteuid() == 0:
+                _say("WARNING: no writable cgroup here and RLIMIT_NPROC does not bind root: "
+                     "the kernel's processes are not capped")
 
         def argv_for(connection_fd: int, info_fd: int) -> list[str]:
             return bwrap_command(kernel_argv, policy=policy, cwd=cwd, bw=bw,
                                  connection_fd=connection_fd, info_fd=info_fd)
 
-        argv_for(0, 1)  # refuse (SandboxError) before listening on anything
-        return asyncio.run(_serve(argv_for, json.dumps(inner).encode(), info, policy))
+        try:
+            argv_for(0, 1)  # refuse (SandboxError) before listening on anything
+            return asyncio.run(_serve(argv_for, json.dumps(inner).encode(), info, policy,
+                                      group))
+        finally:
+            if group is not None:
+                group.remove()
     except SandboxError as exc:
-        print(f"rl101.instructor.sandbox: refusing to start the kernel: {exc}", file=sys.stderr)
+        _say(f"refusing to start the kernel: {exc}")
         return 70
 
 
@@ -792,12 +1060,14 @@ def _spec(name: str, policy: Policy, display_name: str | None) -> dict:
     }
 
 
-def _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd) -> Policy:
+def _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd,
+            wall_seconds: int = 3600, max_procs: int = 256) -> Policy:
     hidden = default_hidden_paths(course_root) if hide is None else [_real(p) for p in hide]
     hidden = _dedupe([*hidden, *(_real(p) for p in private_package_paths())])
     exposed = _dedupe([*default_exposed_paths(), *(_abs(p) for p in expose)])
     return Policy(hide=tuple(hidden), expose=tuple(exposed), memory_mb=memory_mb,
-                  cpu_seconds=cpu_seconds, tmp_mb=tmp_mb, writable_cwd=writable_cwd)
+                  cpu_seconds=cpu_seconds, tmp_mb=tmp_mb, writable_cwd=writable_cwd,
+                  wall_seconds=wall_seconds, max_procs=max_procs)
 
 
 def _kernels_dir(prefix, user: bool) -> Path:
@@ -827,7 +1097,8 @@ def install_kernelspec(prefix: str | os.PathLike | None = None, name: str = KERN
                        cpu_seconds: int = 600, tmp_mb: int = 256,
                        hide: list[str | os.PathLike] | None = None,
                        expose: list[str | os.PathLike] = (), writable_cwd: bool = False,
-                       user: bool = False, display_name: str | None = None) -> Path:
+                       user: bool = False, display_name: str | None = None,
+                       wall_seconds: int = 3600, max_procs: int = 256) -> Path:
     """Write the sandboxed kernelspec ``name``; return its directory.
 
     It goes to ``<prefix>/share/jupyter/kernels/<name>/kernel.json`` (``prefix`` defaults to
@@ -836,9 +1107,11 @@ def install_kernelspec(prefix: str | os.PathLike | None = None, name: str = KERN
     Python installation and the ``rl101`` package (:func:`default_exposed_paths`), the
     submission it grades and what ``expose`` adds (read-only), nothing else; ``hide`` (default:
     :func:`default_hidden_paths` of ``course_root``) and ``rl101``'s instructor subpackage are
-    covered where they lie inside any of those.
+    covered where they lie inside any of those. ``wall_seconds`` ends the kernel after that
+    long (0: never); ``max_procs`` caps its processes and threads (see :class:`Policy`).
     """
-    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd)
+    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, writable_cwd,
+                     wall_seconds, max_procs)
     spec_dir = _kernels_dir(prefix, user) / name
     _write_spec(spec_dir, _spec(name, policy, display_name))
     return spec_dir
@@ -847,7 +1120,8 @@ def install_kernelspec(prefix: str | os.PathLike | None = None, name: str = KERN
 def ensure_kernelspec(course_root: str | os.PathLike, *, prefix: str | os.PathLike | None = None,
                       memory_mb: int = 2048, cpu_seconds: int = 600, tmp_mb: int = 256,
                       hide: list[str | os.PathLike] | None = None,
-                      expose: list[str | os.PathLike] = ()) -> str:
+                      expose: list[str | os.PathLike] = (), wall_seconds: int = 3600,
+                      max_procs: int = 256) -> str:
     """Install (if needed) the sandboxed kernelspec for ``course_root``; return its name.
 
     Meant for ``course/nbgrader_config.py``: the name carries a hash of the policy, so two
@@ -855,7 +1129,8 @@ def ensure_kernelspec(course_root: str | os.PathLike, *, prefix: str | os.PathLi
     the function checks that Jupyter resolves the name to this very spec (a stale spec of the same
     name earlier on the Jupyter path would otherwise win), failing loudly if not.
     """
-    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, False)
+    policy = _policy(course_root, hide, expose, memory_mb, cpu_seconds, tmp_mb, False,
+                     wall_seconds, max_procs)
     digest = hashlib.sha256(json.dumps(policy.to_args()).encode()).hexdigest()[:10]
     name = f"{KERNEL_NAME}-{digest}"
     spec = _spec(name, policy, f"Python 3 (rl101 sandbox for {_real(course_root)})")
@@ -920,6 +1195,7 @@ def check(kernel: str | None = None, verbose: bool = True) -> bool:
         f"nested namespaces disabled: {bw.disable_userns}; tmpfs size limit: {bw.size}")
     for p in bw.problems:
         say(f"note: {p}")
+    say(f"process cap (max_procs): {process_cap()}")
     ok = True
     with tempfile.TemporaryDirectory(prefix="rl101-check-") as tmp, \
             socket.socket() as server:
@@ -974,7 +1250,7 @@ def _check_kernel(name: str, say) -> bool:
         return False
     try:
         t1 = time.perf_counter()
-        reply = kc.execute_interactive("import os; print(os.environ.get('RL101_SANDBOXED'))",
+        reply = kc.execute_interactive("import os; print(os.getcwd())",
                                        timeout=30, output_hook=lambda msg: None)
         ok = reply["content"]["status"] == "ok"
         say(f"{'ok' if ok else 'FAIL'}: kernel {name!r} started in {t1 - t0:.2f} s and ran code")
@@ -1012,6 +1288,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--cpu-seconds", type=int, default=600,
                        help="CPU-time limit per process (default 600)")
         p.add_argument("--tmp-mb", type=int, default=256, help="size of /tmp, MiB")
+        p.add_argument("--wall-seconds", type=int, default=3600,
+                       help="wall-clock limit of the whole kernel, s (default 3600; 0: none)")
+        p.add_argument("--max-procs", type=int, default=256,
+                       help="processes and threads of the whole sandbox (default 256)")
         p.add_argument("--hide", action="append", default=[], metavar="PATH",
                        help="also hide PATH where it lies inside a shown one (repeatable)")
         p.add_argument("--expose", action="append", default=[], metavar="PATH",
@@ -1054,7 +1334,8 @@ def main(argv: list[str] | None = None) -> int:
     spec_dir = install_kernelspec(args.prefix, args.name, course_root=args.course_root,
                                   memory_mb=args.memory_mb, cpu_seconds=args.cpu_seconds,
                                   tmp_mb=args.tmp_mb, hide=hide, expose=args.expose,
-                                  writable_cwd=args.writable_cwd, user=args.user)
+                                  writable_cwd=args.writable_cwd, user=args.user,
+                                  wall_seconds=args.wall_seconds, max_procs=args.max_procs)
     print(f"installed kernelspec {args.name!r} in {spec_dir}")
     return 0
 
