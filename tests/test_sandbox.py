@@ -73,11 +73,16 @@ def course(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def kernels(course, tmp_path_factory):
-    """Kernelspecs in a temporary Jupyter path: the normal one and one with 3 s of CPU."""
+    """Kernelspecs in a temporary Jupyter path: the normal one, one with 3 s of CPU, one with
+    3 s of wall-clock time and one with 64 processes."""
     prefix = tmp_path_factory.mktemp("jupyter")
     sandbox.install_kernelspec(prefix, "rl101-sandbox-test", course_root=course)
     sandbox.install_kernelspec(prefix, "rl101-sandbox-test-cpu", course_root=course,
                                cpu_seconds=3)
+    sandbox.install_kernelspec(prefix, "rl101-sandbox-test-wall", course_root=course,
+                               wall_seconds=3)
+    sandbox.install_kernelspec(prefix, "rl101-sandbox-test-procs", course_root=course,
+                               max_procs=64)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("JUPYTER_PATH", str(prefix / "share" / "jupyter"))
         mp.setenv("RL101TEST_API_TOKEN", "hunter2")  # must not reach the kernel
@@ -274,7 +279,7 @@ def test_kernel_computes_and_imports_the_course_libraries(kernel):
         print(int(np.arange(10).sum()), os.environ.get("RL101_SANDBOXED"))
     """)
     assert r.status == "ok", r
-    assert r.stdout.split() == ["45", "1"]
+    assert r.stdout.split() == ["45", "None"]  # nothing tells the kernel that it is graded
 
 
 @needs_bwrap
@@ -447,53 +452,236 @@ def test_processes_die_with_the_kernel(kernels, course):
 
 
 GRADER_THAT_DIES = r"""
-import sys
-from jupyter_client.manager import start_new_kernel
-km, kc = start_new_kernel(kernel_name=sys.argv[1], cwd=sys.argv[2], startup_timeout=60)
-kc.execute_interactive("import subprocess; subprocess.Popen(['sleep', '%s'])" % sys.argv[3],
+import os, sys, time
+from jupyter_client.manager import KernelManager
+name, cwd, marker, ready = sys.argv[1:5]
+km = KernelManager(kernel_name=name)
+km.start_kernel(cwd=cwd)
+kc = km.client()
+kc.start_channels()
+kc.wait_for_ready(timeout=60)
+kc.execute_interactive("import subprocess; subprocess.Popen(['sleep', %r])" % marker,
                        timeout=30, output_hook=lambda msg: None)
-print("ready", flush=True)
-sys.stdin.read()   # wait to be killed
+with open(ready, "w") as f:
+    f.write(str(km.provisioner.process.pid))
+while True:  # wait to be killed
+    time.sleep(1)
 """
 
 
-def test_a_killed_grader_does_not_leave_its_kernel_running(kernels, course, tmp_path):
+def _processes(*words: str) -> list[int]:
+    """Live processes whose command line contains any of ``words``."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z" and any(w.encode() in cmd for w in words):
+            found.append(int(pid))
+    return found
+
+
+def _gone_within(words: tuple[str, ...], seconds: float) -> float | None:
+    """Seconds until no process matches ``words`` (None: still there after ``seconds``)."""
+    t0 = time.monotonic()
+    while _processes(*words):
+        if time.monotonic() - t0 > seconds:
+            return None
+        time.sleep(0.05)
+    return time.monotonic() - t0
+
+
+@needs_bwrap
+@pytest.mark.parametrize("output", ["pipe", "file", "terminal"])
+def test_a_killed_grader_does_not_leave_its_kernel_running(kernels, tmp_path, output):
     """SIGKILL the process that started a sandboxed kernel (a Dask worker taken down mid-shard,
-    the OOM killer): the launcher notices within seconds and the sandbox goes with it."""
+    the OOM killer, a closed terminal) while its stderr, which the launcher shares, is a pipe
+    nobody reads any more, a file, or a terminal that is gone: the launcher notices within
+    seconds and the sandbox goes with it (a launcher that wrote to the dead pipe before killing
+    used to die of the write and leave the kernel running for ever)."""
     import signal
-    import subprocess
-    import sys
 
-    marker = "987456"
-    script = tmp_path / "grader.py"
+    cwd = tmp_path / "submission"  # unique: bwrap's --chdir names it, the launcher's cwd too
+    cwd.mkdir()
+    marker = str(900000 + os.getpid() % 1000 * 100 + len(output))
+    script, ready = tmp_path / "grader.py", tmp_path / "ready"
     script.write_text(GRADER_THAT_DIES)
-    grader = subprocess.Popen([sys.executable, str(script), kernels,
-                               str(course / "autograded" / "alice" / "ps1"), marker],
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    argv = [sys.executable, str(script), kernels, str(cwd), marker, str(ready)]
+    env = {**os.environ, "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime")}
+    master = log = None
+    if output == "pipe":  # a log collector / capture_output=True
+        grader = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    elif output == "file":
+        log = open(tmp_path / "grader.log", "wb")
+        grader = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                  stderr=subprocess.STDOUT)
+    else:  # an interactive session on a terminal of its own (setsid, controlling pty)
+        import pty
 
-    def running(word):
-        found = []
-        for pid in filter(str.isdigit, os.listdir("/proc")):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-            except OSError:
-                continue
-            if word.encode() in cmd:
-                found.append(pid)
-        return found
+        master, slave = pty.openpty()
 
+        def controlling_tty():
+            import fcntl
+            import termios
+
+            fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+        grader = subprocess.Popen(argv, env=env, stdin=slave, stdout=slave, stderr=slave,
+                                  start_new_session=True, preexec_fn=controlling_tty)
+        os.close(slave)
+    words = (marker, str(cwd))
     try:
-        assert grader.stdout.readline().strip() == "ready"
-        assert running(marker), "the kernel's child did not start"
-        grader.send_signal(signal.SIGKILL)
+        deadline = time.monotonic() + 90
+        while not ready.exists() or not ready.read_text():
+            assert grader.poll() is None, f"the grader died: {grader.returncode}"
+            assert time.monotonic() < deadline, "the kernel did not start"
+            time.sleep(0.1)
+        launcher = int(ready.read_text())
+        assert _processes(marker), "the kernel's child did not start"
+        assert launcher in _processes(str(cwd))
+        # the grader's output goes away with it: nobody reads the pipe, the terminal closes
+        if output == "pipe":
+            grader.stdout.close()
+            grader.stderr.close()
+        elif output == "terminal":
+            os.close(master)
+            master = None
+        t0 = time.monotonic()
+        try:
+            grader.send_signal(signal.SIGKILL)
+        except ProcessLookupError:  # (the closed terminal's SIGHUP got there first)
+            pass
         grader.wait(10)
-        deadline = time.monotonic() + 10
-        while running(marker) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert running(marker) == [], "the sandboxed kernel outlived its grader"
+        elapsed = _gone_within(words, 15)
+        assert elapsed is not None, (f"the sandboxed kernel outlived its grader: "
+                                     f"{_processes(*words)}")
+        print(f"{output}: kernel gone {time.monotonic() - t0:.2f} s after the grader's SIGKILL")
     finally:
         if grader.poll() is None:
             grader.kill()
+        for pid in _processes(*words):
+            os.kill(pid, signal.SIGKILL)
+        if master is not None:
+            os.close(master)
+        if log is not None:
+            log.close()
+
+
+@needs_bwrap
+def test_a_killed_launcher_takes_the_sandbox_with_it(kernels, tmp_path):
+    """bwrap runs with --die-with-parent: SIGKILL the launcher itself, and the sandbox dies."""
+    import signal
+
+    cwd = tmp_path / "submission"
+    cwd.mkdir()
+    k = Kernel(kernels, cwd)
+    try:
+        assert k.run("import subprocess; subprocess.Popen(['sleep', '987789'])").status == "ok"
+        os.kill(k.km.provisioner.process.pid, signal.SIGKILL)
+        elapsed = _gone_within(("987789", str(cwd)), 10)
+        assert elapsed is not None, _processes("987789", str(cwd))
+        print(f"kernel gone {elapsed:.2f} s after the launcher's SIGKILL")
+    finally:
+        k.close()
+
+
+@needs_bwrap
+def test_wall_clock_limit_ends_a_sleeping_kernel(kernels, tmp_path):
+    """A kernel that sleeps never reaches its CPU limit; its wall-clock limit (3 s) ends it."""
+    cwd = tmp_path / "submission"
+    cwd.mkdir()
+    t0 = time.monotonic()
+    k = Kernel(kernels + "-wall", cwd)
+    try:
+        k.kc.execute("import subprocess, time; subprocess.Popen(['sleep', '987654']); "
+                     "time.sleep(600)")
+        deadline = time.monotonic() + 30
+        while k.km.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not k.km.is_alive()
+        assert _gone_within(("987654", str(cwd)), 10) is not None
+        print(f"wall-clock limit 3 s: kernel gone {time.monotonic() - t0:.1f} s after it was "
+              f"started (startup {k.startup:.1f} s)")
+    finally:
+        k.close()
+
+
+@needs_bwrap
+def test_a_fork_bomb_is_capped_and_the_kernel_survives(kernels, tmp_path):
+    """A cell that forks up to 500 sleeping children gets EAGAIN at the process cap (64 processes
+    and threads for this kernelspec, the kernel's own threads included); the kernel, and the
+    grader, go on."""
+    cap = sandbox.process_cap()
+    if cap.startswith("NONE"):
+        pytest.skip(f"no process cap on this machine: {cap}")
+    cwd = tmp_path / "submission"
+    cwd.mkdir()
+    k = Kernel(kernels + "-procs", cwd)
+    launcher = k.km.provisioner.process.pid
+    try:
+        r = k.run("""
+            import os, signal, time
+            children, error = [], None
+            for _ in range(500):
+                try:
+                    pid = os.fork()
+                except OSError as e:
+                    error = type(e).__name__
+                    break
+                if pid == 0:
+                    time.sleep(60)
+                    os._exit(0)
+                children.append(pid)
+            print(len(children), error)
+            for pid in children:
+                os.kill(pid, signal.SIGKILL)
+            for pid in children:
+                os.waitpid(pid, 0)
+        """, timeout=120)
+        assert r.status == "ok", r
+        n, error = r.stdout.split()
+        print(f"fork bomb: {n} children before {error} ({cap}, max_procs 64)")
+        assert error == "BlockingIOError" and 0 < int(n) < 64
+        r = k.run("print(6 * 7)")
+        assert r.status == "ok" and r.stdout.strip() == "42"
+    finally:
+        k.close()
+    if cap.startswith("cgroup"):  # the per-kernel group is gone with the kernel
+        left = [p for _, base in sandbox.Cgroup._bases()
+                for p in Path(base).glob(f"{sandbox._CGROUP_PREFIX}{launcher}-*")]
+        assert left == []
+
+
+@needs_bwrap
+def test_the_kernel_cannot_tell_that_it_is_graded(kernels, tmp_path, monkeypatch):
+    """No RL101_* variable (not the instructor's reveal setting either) and no host name that
+    says "sandbox"; HOME, USER and LOGNAME are there as in any session."""
+    monkeypatch.setenv("RL101_REVEAL_ANSWERS", "1")
+    monkeypatch.setenv("RL101_SANDBOX_DEBUG", "0")
+    cwd = tmp_path / "submission"
+    cwd.mkdir()
+    k = Kernel(kernels, cwd)
+    try:
+        r = k.run("""
+            import getpass, json, os, socket
+            print(json.dumps({"rl101": sorted(k for k in os.environ if "RL101" in k.upper()),
+                              "host": socket.gethostname(), "node": os.uname().nodename,
+                              "home": os.environ.get("HOME"), "user": getpass.getuser(),
+                              "logname": os.environ.get("LOGNAME"),
+                              "expanduser": os.path.expanduser("~")}))
+        """)
+    finally:
+        k.close()
+    assert r.status == "ok", r
+    seen = json.loads(r.stdout)
+    assert seen["rl101"] == []
+    assert seen["host"] == seen["node"] == socket.gethostname()
+    assert not any(w in seen["host"].lower() for w in ("rl101", "sandbox", "grad"))
+    assert seen["home"] and seen["home"] == seen["expanduser"]
+    assert seen["user"] and seen["logname"] == seen["user"]
 
 
 # ---------------------------------------------------------------------------------------------
