@@ -455,7 +455,10 @@ GRADER_THAT_DIES = r"""
 import os, sys, time
 from jupyter_client.manager import KernelManager
 name, cwd, marker, ready = sys.argv[1:5]
-km = KernelManager(kernel_name=name)
+from jupyter_core.paths import jupyter_runtime_dir
+os.makedirs(jupyter_runtime_dir(), exist_ok=True)
+km = KernelManager(kernel_name=name,
+                   connection_file=os.path.join(jupyter_runtime_dir(), "kernel-%s.json" % marker))
 km.start_kernel(cwd=cwd)
 kc = km.client()
 kc.start_channels()
@@ -532,7 +535,8 @@ def test_a_killed_grader_does_not_leave_its_kernel_running(kernels, tmp_path, ou
         grader = subprocess.Popen(argv, env=env, stdin=slave, stdout=slave, stderr=slave,
                                   start_new_session=True, preexec_fn=controlling_tty)
         os.close(slave)
-    words = (marker, str(cwd))
+    # the kernel's child, bwrap (--chdir), the launcher (its connection file in the runtime dir)
+    words = (marker, str(cwd), str(tmp_path / "runtime"))
     try:
         deadline = time.monotonic() + 90
         while not ready.exists() or not ready.read_text():
@@ -541,7 +545,7 @@ def test_a_killed_grader_does_not_leave_its_kernel_running(kernels, tmp_path, ou
             time.sleep(0.1)
         launcher = int(ready.read_text())
         assert _processes(marker), "the kernel's child did not start"
-        assert launcher in _processes(str(cwd))
+        assert launcher in _processes(str(tmp_path / "runtime"))
         # the grader's output goes away with it: nobody reads the pipe, the terminal closes
         if output == "pipe":
             grader.stdout.close()
