@@ -142,7 +142,8 @@ class GradingError(AssertionError):
 #: the environment variable that lets failure messages print the expected value of a
 #: single-number answer and the right letter of a multiple-choice question. The instructor
 #: sets it for the grading run (e.g. after the deadline: ``RL101_REVEAL_ANSWERS=1 rl101 grade
-#: ...``, or in ``course/nbgrader_config.py``); the sandbox passes it through to the kernel.
+#: ...``, or in ``course/nbgrader_config.py``); the trusted grader process reads it, the
+#: sandboxed kernel never sees it (nothing there may tell a submission that it is graded).
 REVEAL_ENV = "RL101_REVEAL_ANSWERS"
 #: read once, when the locked setup cell imports this module, before any student code runs:
 #: setting the variable from a solution cell changes nothing

@@ -51,8 +51,10 @@ inside `bubblewrap <https://github.com/containers/bubblewrap>`_ (Debian/Ubuntu p
   gets ``BlockingIOError`` / ``EAGAIN`` and the kernel and grader go on). The process cap is a
   per-kernel cgroup (``pids.max``; with cgroup v2, also ``memory.max`` and ``cpu.max`` where
   those controllers are delegated), made by the launcher next to its own cgroup and removed
-  when the kernel ends: cgroup v2 where the ``pids`` controller is enabled for the launcher's
-  cgroup's children, else the cgroup v1 ``pids`` hierarchy. Without a writable cgroup it falls
+  when the kernel ends (a launcher killed outright, as ``shutdown_kernel(now=True)`` does,
+  leaves an empty group, which the next launcher removes): cgroup v2 where the ``pids``
+  controller is enabled for the launcher's cgroup's children, else the cgroup v1 ``pids``
+  hierarchy. Without a writable cgroup it falls
   back to ``RLIMIT_NPROC``, set *inside* the sandbox (so it counts the sandbox's own user
   namespace only, not every process of the grader's user), which binds only when the grader
   is not root: the kernel runs as the grader's uid, and Linux exempts uid 0 (mapped to
