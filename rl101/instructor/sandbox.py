@@ -54,11 +54,11 @@ inside `bubblewrap <https://github.com/containers/bubblewrap>`_ (Debian/Ubuntu p
   when the kernel ends (a launcher killed outright, as ``shutdown_kernel(now=True)`` does,
   leaves an empty group, which the next launcher removes): cgroup v2 where the ``pids``
   controller is enabled for the launcher's cgroup's children, else the cgroup v1 ``pids``
-  hierarchy. Without a writable cgroup it falls
-  back to ``RLIMIT_NPROC``, set *inside* the sandbox (so it counts the sandbox's own user
-  namespace only, not every process of the grader's user), which binds only when the grader
-  is not root: the kernel runs as the grader's uid, and Linux exempts uid 0 (mapped to
-  root by bubblewrap's user namespace, ``--uid`` included) from ``RLIMIT_NPROC``. A root grader
+  hierarchy. Without a writable cgroup it falls back to ``RLIMIT_NPROC``, set *inside* the
+  sandbox (so it counts the sandbox's own user namespace only, not every process of the
+  grader's user), which binds only when the grader is not root: the kernel runs as the
+  grader's uid, and Linux exempts uid 0 (mapped to root by bubblewrap's user namespace,
+  ``--uid`` included) from ``RLIMIT_NPROC``. A root grader
   without a writable cgroup has no process cap, and says so on stderr (``check`` too).
   Measured on the development machine (Linux 6.18, root in a container, cgroup v1 with a
   cgroup v2 ``unified`` mount that has no controllers): the v1 ``pids`` hierarchy works and is
@@ -75,7 +75,10 @@ kills the grader, and the launcher too if it gets one), *then* says so on stderr
 is often a pipe whose reader died with the grader, or a closed terminal, and no failed write
 (``EPIPE``, ``EIO``; SIGPIPE is ignored) stops the teardown. bwrap runs with
 ``--die-with-parent``, so a launcher killed outright takes the sandbox with it, and the
-sandbox's PID namespace takes every process the student started.
+sandbox's PID namespace takes every process the student started. Measured (tests, loaded
+2-core machine): the kernel and its children are gone 0.2 to 0.6 s after the grader's
+SIGKILL, with the grader's output on a pipe nobody reads, on a file or on a closed terminal,
+and 0.01 s after the launcher's own SIGKILL.
 
 The kernel is an ordinary Jupyter kernelspec whose ``argv`` is
 ``[python, "-m", "rl101.instructor.sandbox", "launch", <policy options>, "--",
@@ -651,8 +654,13 @@ class Cgroup:
             rel = own[key]
             if root != "/" and _is_within(rel, root):
                 rel = rel[len(root.rstrip("/")):] or "/"
-            found.append((2 if key == "" else 1, os.path.normpath(mount + "/" + rel)))
-        return sorted(found)[::-1]  # v2 first
+            path = os.path.normpath(mount + "/" + rel)
+            found.append((2 if key == "" else 1, path))
+            if key == "" and path != os.path.normpath(mount):
+                # a leaf cgroup with processes in it cannot enable controllers for children
+                # (cgroup v2's no-internal-process rule): a sibling group, then
+                found.append((2, os.path.dirname(path)))
+        return sorted(found, key=lambda vp: -vp[0])  # v2 first, own group before its parent
 
     @classmethod
     def create(cls, policy: Policy) -> Cgroup | None:
