@@ -4,6 +4,8 @@
     rl101 bundle DIR           write the public student bundle to DIR
     rl101 grade ASSIGNMENT     auto-grade every submission, feedback, grades CSV, summary
                                (--workers N: local Dask cluster; --scheduler tcp://H:P)
+    rl101 similarity ASSIGNMENT  similarity of the solutions to rl101's source and to each
+                               other: course/similarity/ASSIGNMENT.html, flagged cases
     rl101 bench                value-iteration benchmark table (rl101 vs peers vs mat-vec)
     rl101 sandbox-check        is the grading sandbox (bubblewrap) usable here?
     rl101 colab-cell           make the Colab cell the first cell of every chapter notebook
@@ -41,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shard-size", type=int, metavar="K",
                    help="students per Dask task (default: about 4 tasks per worker, <= 8)")
 
+    p = sub.add_parser("similarity", help="similarity report: rl101's source and between "
+                       "students (course/similarity/ASSIGNMENT.html)")
+    p.add_argument("assignment")
+    p.add_argument("--student", action="append", help="only these students (repeatable)")
+
     p = sub.add_parser("bench", help="benchmark value iteration", add_help=False)
     sub.add_parser("sandbox-check", help="check the grading sandbox")
     sub.add_parser("colab-cell", help="put the Colab install cell first in course/source")
@@ -77,9 +84,17 @@ def main(argv: list[str] | None = None) -> int:
         for note in results.notes:
             print(f"note: {note}")
         bad = sum(1 for r in results if r.problems)
+        from rl101.instructor.grader import similarity_summary
+
+        print(similarity_summary(args.assignment, students=args.student))
         print(f"\n{len(results)} submissions graded, {bad} with problems, "
               f"{sum(1 for r in results if r.flags)} flagged; grades in "
               f"course/grades-{args.assignment}.csv")
+    elif args.command == "similarity":
+        from rl101.instructor.pipeline import repo_root
+        from rl101.instructor.similarity import report_command
+
+        return report_command(args.assignment, root=repo_root(), students=args.student)
     elif args.command == "sandbox-check":
         from rl101.instructor.sandbox import main as sandbox_main
 

@@ -573,3 +573,20 @@ def summary_table(results: list[Result]) -> str:
     out = [line(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     out += [line(r) for r in rows]
     return "\n".join(out)
+
+
+def similarity_summary(assignment: str, *, root: Path | None = None,
+                       students: list[str] | None = None) -> str:
+    """The summary's similarity section (:mod:`rl101.instructor.similarity`): one line per
+    flagged case, and the report in ``course/similarity/``. It only ever reports: a failure
+    here is one line, never a failed grading run, and no grade changes."""
+    try:
+        from rl101.instructor.similarity import run
+
+        report = run(assignment, root=root or repo_root(), students=students)
+    except Exception as exc:  # noqa: BLE001 - a flag, never a failure of grading
+        return f"\nsimilarity: not computed ({type(exc).__name__}: {exc})"[:300]
+    lines = [f"similarity: cannot read {p}" for p in report.problems] + report.lines()
+    lines.append(f"similarity: {len(report.flagged)} flagged case(s); report in "
+                 f"course/similarity/{assignment}.html")
+    return "\n" + "\n".join(lines)

@@ -82,9 +82,9 @@ _SKIP = {tokenize.COMMENT, tokenize.NL, tokenize.INDENT, tokenize.DEDENT, tokeni
 class Settings:
     """The thresholds and fingerprint parameters (``course/similarity.toml``, all optional)."""
 
-    threshold_reference: float = 0.7
+    threshold_reference: float = 0.85
     """Flag a cell when this share of its own fingerprints is in one rl101 function."""
-    threshold_pair: float = 0.7
+    threshold_pair: float = 0.85
     """Flag two students when this share of the smaller fingerprint set is in the other."""
     min_tokens: int = 40
     """...and the matching code covers at least this many normalised tokens."""
