@@ -29,7 +29,7 @@ fingerprinting", SIGMOD 2003), over Python's own :mod:`tokenize` output:
 3. **subtract the release**: fingerprints that occur anywhere in the release notebook's code
    (the starter code, the signatures, the visible tests, ``raise NotImplementedError()``) are
    the course's, not the student's, and are ignored; so are, between students, fingerprints
-   that more than ``common_fraction`` of the class share in that cell (MOSS's ``-m``);
+   that more than ``max_holders`` students share in that cell (MOSS's ``-m``);
 4. **score**: against rl101, the share of the student's own fingerprints found in the
    reference function (with its helpers); between two students, the share of the smaller
    set found in the other. A case is *flagged* when its score reaches the threshold **and**
@@ -92,9 +92,10 @@ class Settings:
     """Tokens per k-gram."""
     window: int = 4
     """Winnowing window, in k-grams: any match of ``k + window - 1`` tokens is seen."""
-    common_fraction: float = 0.5
-    """Between students, ignore fingerprints that more than this share of the class has in
-    that cell (applied from 10 students on)."""
+    max_holders: int = 20
+    """Between students, ignore fingerprints that more than this many students have in that
+    cell (MOSS's ``-m``): code that common is an idiom of the course, or a leak that the
+    comparison with rl101 finds; it also keeps the pair count near linear."""
 
 
 def load_settings(root: Path) -> Settings:
@@ -124,10 +125,10 @@ def load_settings(root: Path) -> Settings:
                              f", got {value!r}")
         values[name] = want(value)
     s = replace(Settings(), **values)
-    for name in ("threshold_reference", "threshold_pair", "common_fraction"):
+    for name in ("threshold_reference", "threshold_pair"):
         if not 0 < getattr(s, name) <= 1:
             raise ValueError(f"{path}: {name} must be in (0, 1], got {getattr(s, name)}")
-    for name in ("min_tokens", "k", "window"):
+    for name in ("min_tokens", "k", "window", "max_holders"):
         if getattr(s, name) < 1:
             raise ValueError(f"{path}: {name} must be at least 1, got {getattr(s, name)}")
     return s
@@ -610,9 +611,9 @@ def compare(submissions: dict[str, dict[str, str]], *, assignment: str,
         for st, hs in own.items():
             if not hs:
                 continue
-            if names:
+            if names:  # the corresponding functions
                 counts = Counter({u: len(hs & reference.units[u].hashes) for u in names})
-            else:
+            else:  # none corresponds: every function of the chapter's modules
                 counts = Counter(u for h in hs for u in reference.index.get(h, ()))
             if not counts:
                 continue
@@ -633,7 +634,7 @@ def compare(submissions: dict[str, dict[str, str]], *, assignment: str,
         for st, hs in own.items():
             for h in hs:
                 index[h].append(st)
-        cap = max(2, int(s.common_fraction * len(own))) if len(own) >= 10 else len(own)
+        cap = max(2, s.max_holders)
         shared: Counter = Counter()
         for h, holders in index.items():
             if 2 <= len(holders) <= cap:
