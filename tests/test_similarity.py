@@ -52,9 +52,10 @@ def _independent(a: ast.stmt, b: ast.stmt) -> bool:
         return False
     na = {n.id for n in ast.walk(a) if isinstance(n, ast.Name)}
     nb = {n.id for n in ast.walk(b) if isinstance(n, ast.Name)} - S.KEPT_NAMES
-    calls = any(isinstance(n, ast.Call) for s in (a, b) for n in ast.walk(s)
-                if not (isinstance(n.func, ast.Attribute) and isinstance(n.func.value, ast.Name)
-                        and n.func.value.id == "np"))
+    calls = any(isinstance(n, ast.Call)
+                and not (isinstance(n.func, ast.Attribute) and isinstance(n.func.value, ast.Name)
+                         and n.func.value.id == "np")
+                for s in (a, b) for n in ast.walk(s))
     return not calls and not (na & nb)
 
 
@@ -194,8 +195,8 @@ def test_renaming_reformatting_and_comments_change_no_fingerprint():
     # no docstring, other names, other layout
     table = np.array(
         table, dtype=float)
-    goal = (reward if end
-            else reward + disc*table[x_next].max())   # the target
+    goal = reward if end \\
+        else reward + disc*table[x_next].max()   # the target
     table[x, u] += lr*(goal - table[x, u])
     count = len(table) + 7
     return table, count
@@ -307,10 +308,9 @@ def test_chapter(chapter, tmp_path):
     # solution, the bank's alternatives and the answers below; the pair students are the
     # course's solution disguised, and the bank's alternatives are edits of the course's own
     # solution, so those pairs are not independent and not asserted)
-    independent = {"source", "stub"} | {s for cells in [report] for s in ()}
     wrong = [(c.student, c.grade_id, c.other, round(c.score, 2)) for c in flagged
-             if c.against_reference and c.student != "paste"
-             and (c.student in independent or c.student.startswith(("correct", "indep")))]
+             if c.against_reference
+             and (c.student in ("source", "stub") or c.student.startswith(("correct", "indep")))]
     assert wrong == [], f"{chapter.slug}: independent answers flagged against rl101"
     wrong = [(c.student, c.other, c.grade_id) for c in flagged if not c.against_reference
              and ({c.student, c.other} & {"stub"}
@@ -325,7 +325,8 @@ def test_chapter(chapter, tmp_path):
 # answers written here in other styles (loops where the course vectorises, and so on)
 INDEPENDENT: dict[str, list[tuple[str, str]]] = {
     "02-policy-evaluation": [
-        ("policy_evaluation_linear", '''def policy_evaluation_linear(P, R, gamma, policy, terminal=None):
+        ("policy_evaluation_linear", '''\
+def policy_evaluation_linear(P, R, gamma, policy, terminal=None):
     P = np.asarray(P, float); R = np.asarray(R, float); pol = np.asarray(policy, float)
     S = P.shape[0]
     A = np.zeros((S, S)); b = np.zeros(S)
@@ -339,7 +340,9 @@ INDEPENDENT: dict[str, list[tuple[str, str]]] = {
         A[x, x] += 1.0
     return np.linalg.solve(A, b)
 '''),
-        ("policy_evaluation_iterative", '''def policy_evaluation_iterative(P, R, gamma, policy, eps=1e-6, terminal=None):
+        ("policy_evaluation_iterative", '''\
+def policy_evaluation_iterative(P, R, gamma, policy, eps=1e-6,
+                                terminal=None):
     P = np.asarray(P, float); R = np.asarray(R, float); pol = np.asarray(policy, float)
     r = (pol * (P * R).sum(axis=2)).sum(axis=1)
     M = (pol[:, :, None] * P).sum(axis=1)

@@ -121,8 +121,8 @@ def load_settings(root: Path) -> Settings:
         want = float if known[name].type in ("float", float) else int
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or (want is int and not isinstance(value, int)):
-            raise ValueError(f"{path}: {name} must be {'a number' if want is float else 'an integer'}"
-                             f", got {value!r}")
+            kind = "a number" if want is float else "an integer"
+            raise ValueError(f"{path}: {name} must be {kind}, got {value!r}")
         values[name] = want(value)
     s = replace(Settings(), **values)
     for name in ("threshold_reference", "threshold_pair"):
@@ -529,7 +529,7 @@ def _dotted(node) -> str | None:
     return None
 
 
-# -- comparing ---------------------------------------------------------------------------------------
+# -- comparing ----------------------------------------------------------------------------------
 @dataclass
 class Case:
     """One comparison worth reporting: a student's cell against rl101 or another student."""
@@ -636,7 +636,7 @@ def compare(submissions: dict[str, dict[str, str]], *, assignment: str,
                 index[h].append(st)
         cap = max(2, s.max_holders)
         shared: Counter = Counter()
-        for h, holders in index.items():
+        for holders in index.values():
             if 2 <= len(holders) <= cap:
                 holders.sort()
                 for i, a in enumerate(holders):
@@ -766,7 +766,8 @@ def to_html(report: Report) -> str:
     problems = "".join(f"<li>{e(p)}</li>" for p in report.problems)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="default-src 'none'; style-src 'unsafe-inline'; script-src 'unsafe-inline'">
+<meta http-equiv="Content-Security-Policy"
+ content="default-src 'none'; style-src 'unsafe-inline'; script-src 'unsafe-inline'">
 <title>Similarity: {e(report.assignment)}</title><style>{_CSS}</style><script>{_JS}</script></head>
 <body><h1>Similarity report: {e(report.assignment)}</h1>
 <p>{report.students} students, {report.cells} solution cells, {report.pairs_compared} pairs
