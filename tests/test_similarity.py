@@ -236,9 +236,13 @@ def test_winnowing_sees_every_long_enough_match():
 
 
 def test_code_that_does_not_tokenize_still_fingerprints():
-    broken = CODE + "    s = 'unterminated\n    x = (1, 2\n"
-    got = S.fingerprint(broken)
-    assert S.fingerprint(CODE).hashes <= got.hashes | set()  or len(got.hashes) > 3
+    """A cell that does not tokenize (an unterminated string, an open bracket) keeps the
+    fingerprints of every line that does."""
+    tail = "    y = np.zeros(len(Q)) + Q.max()\n"
+    broken = CODE + "    s = 'unterminated\n    x = (1, 2\n" + tail
+    got = S.fingerprint(broken).hashes
+    assert S.fingerprint(CODE).hashes <= got
+    assert S.fingerprint(tail.strip() + "\n").hashes <= got
     assert S.fingerprint("%timeit f()\n!pip install x\n").hashes == set()
 
 

@@ -10,6 +10,8 @@
     python -m rl101.bench.ppo        PPO on CartPole-v1: rl101 vs Stable-Baselines3 (zoo settings),
                                      10 seeds x 100,000 steps; ``--ablation``: the implementation
                                      details switched off one at a time
+    python -m rl101.bench.similarity  ``rl101 similarity`` on a synthetic class of 50 to 500
+                                     students x 10 cells: pairs compared, seconds
     python -m rl101.bench.sac        SAC on Pendulum-v1: 5 seeds x 20,000 steps, mean greedy return
 
 Benchmarks are instructor/maintainer tools: they are not shipped in the student bundle and

@@ -3,7 +3,9 @@
 Modules: ``cli`` (the ``rl101`` command), ``pipeline`` (release notebooks, the website, the
 student bundle), ``grader`` (``rl101 grade``: batch auto-grading, feedback, grades),
 ``nbgrader_ext`` (nbgrader preprocessors: restore cells, resilient execution, integrity scan,
-hidden-test stripping), ``integrity`` (AST scan of solution cells), ``sandbox`` (the
+hidden-test stripping), ``integrity`` (AST scan of solution cells), ``similarity``
+(``rl101 similarity``: solution cells against rl101's source and between students, winnowed
+fingerprints), ``sandbox`` (the
 bubblewrap kernel that runs student code), ``sphinx_math`` (MathJax served from the build),
 ``chapters`` (the chapter registry that the pipeline, the toc check and the tests read).
 """
