@@ -110,16 +110,22 @@ def withhold(source: str, module: str, keep: set[str] | frozenset = frozenset())
     return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
 
 
+def _withheld(name: str) -> bool:
+    """A module of a withheld module or package (``fa`` and ``fa.features`` alike)."""
+    return any(name == m or name.startswith(m + ".") for m in WITHHELD_MODULES)
+
+
 def build(pkg: Path, dest: Path) -> None:
     """Write the kernel's copy of the package ``pkg`` into ``dest`` (a new directory)."""
     dest.mkdir(parents=True)
     for rel, path in _sources(pkg):
         out = dest / rel
         out.parent.mkdir(parents=True, exist_ok=True)
-        name = rel.with_suffix("").as_posix().replace("/", ".")
-        if rel.suffix == ".py" and name in WITHHELD_MODULES:
+        name = rel.with_suffix("").as_posix().replace("/", ".").removesuffix(".__init__")
+        if rel.suffix == ".py" and _withheld(name):
             out.write_text(withhold(path.read_text(encoding="utf-8"), f"rl101.{name}",
                                     KEEP.get(name, set())), encoding="utf-8")
+            shutil.copystat(path, out)
         else:
             shutil.copy2(path, out)
     import compileall
