@@ -402,6 +402,11 @@ def _run(request: dict) -> dict:
             _handles.pop(hid, None)
         return {"ok": None}
     target = _handle(request["id"])
+    if op == "repeat":  # n calls in a row with the same (unpickled once) arguments
+        args = {"args": list(request.get("args", ())), "kwargs": dict(request.get("kwargs", {}))}
+        before = _tracked(args)
+        results = [target(*args["args"], **args["kwargs"]) for _ in range(int(request["n"]))]
+        return {"ok": _Encoder().encode(results), "writeback": _writeback(args, before)}
     if op in ("call", "method"):
         args = {"args": list(request.get("args", ())), "kwargs": dict(request.get("kwargs", {}))}
         np = sys.modules.get("numpy")

@@ -70,6 +70,7 @@ __all__ = [
     "assert_pristine",
     "snapshot",
     "call",
+    "repeat",
     "likely",
     "check_choice",
     "case",
@@ -617,6 +618,26 @@ def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
                     f"{name} called rl101's reference implementation; this exercise asks "
                     "for your own code") from None
             raise
+
+
+def repeat(fn: Callable, n: int, *args, **kwargs) -> list:
+    """``n`` successive calls ``fn(*args, **kwargs)`` with the same argument objects (a shared
+    ``rng`` advances from one call to the next), as :func:`call` makes one: the way to sample a
+    student's stochastic function many times.
+
+    When the notebook is graded, ``fn`` runs in the student's sandboxed kernel and each call is
+    a request of about a millisecond: the ``n`` calls go in one request.
+    """
+    if not _callable(fn):
+        raise GradingError(f"{fn!r} is not a function: did you overwrite its name?")
+    n = _int(n)
+    args = _tuple(_copy_arg(a) for a in args)
+    kwargs = {k: _copy_arg(v) for k, v in kwargs.items()}
+    if _getattr(_type(fn), "_rl101_remote", False) is True:
+        with _redirect_stderr(_StringIO()), _catch_warnings():
+            _simplefilter("ignore")
+            return fn._rl101_repeat(n, args, kwargs)
+    return [call(fn, *args, **kwargs) for _ in _range(n)]
 
 
 def likely(mistakes: dict[str, Any], *, atol: float = 1e-6) -> Callable[[Any, Any], str | None]:

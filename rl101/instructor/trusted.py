@@ -370,6 +370,20 @@ class Link:
         return result
 
 
+    def repeat(self, hid: int, n: int, args, kwargs) -> list:
+        """``[f(*args, **kwargs) for _ in range(n)]`` in the kernel, in one request, with the
+        same argument objects in every call (a shared ``rng`` advances from call to call)."""
+        bundle = {"args": list(args), "kwargs": dict(kwargs)}
+        payload = self.request("repeat", id=hid, n=int(n), args=bundle["args"],
+                               kwargs=bundle["kwargs"])
+        result = decode(payload.get("ok"), self)
+        for entry in payload.get("writeback", ()) or ():
+            _apply_writeback(bundle, entry, self)
+        if not isinstance(result, list) or len(result) != n:
+            raise BadReply("repeat: not one result per call")
+        return result
+
+
 def _apply_writeback(bundle: dict, entry, link: Link) -> None:
     """Write one argument's in-place change (see :func:`rl101._remote._writeback`) back."""
     if not isinstance(entry, dict) or not isinstance(entry.get("path"), list):
@@ -516,6 +530,10 @@ class RemoteCallable(Remote):
     def __call__(self, *args, **kwargs):
         link = object.__getattribute__(self, "_rl101_link")
         return link.call(object.__getattribute__(self, "_rl101_id"), args, kwargs)
+
+    def _rl101_repeat(self, n, args, kwargs):
+        link = object.__getattribute__(self, "_rl101_link")
+        return link.repeat(object.__getattribute__(self, "_rl101_id"), n, args, kwargs)
 
     def __repr__(self):
         return f"<{object.__getattribute__(self, '__name__')} in the student's kernel>"
