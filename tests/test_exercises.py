@@ -34,7 +34,15 @@ import importlib
 import re
 
 import pytest
-from conftest import assignments, cell_scores, make_workspace, solved_notebook, submit
+from attacks import PWNED_MARKER, attack_plan, restructure
+from conftest import (
+    assignments,
+    cell_scores,
+    make_workspace,
+    solved_notebook,
+    strip_markers,
+    submit,
+)
 
 from rl101.instructor.chapters import by_slug
 from rl101.instructor.nbgrader_ext import hidden_lines
@@ -195,7 +203,21 @@ def _plan(assignment: str, bank) -> dict[str, tuple[str, dict[str, str], dict[st
     fake[order[-1]] = by_gid[order[-1]][0][1] + "\n\n" + ABSORB.format(score="0.5")
     labels[order[-1]] = "rebinds grading; the test cell's last expression shows 0.5"
     plan["fake-score"] = ("fake-score", fake, labels)
+    # a student who knows only the release and the public rl101 (tests/attacks.py): nothing
+    for student, attack in attack_plan(bank.FUNCTIONS, _solutions(assignment)).items():
+        plan[student] = ("attack-structure" if attack["structure"] else "attack",
+                         attack["replace"], attack["labels"])
     return plan
+
+
+def _solutions(assignment: str) -> dict[str, str]:
+    """grade_id -> the instructor's solution (markers stripped), in notebook order."""
+    import nbformat
+    from conftest import ROOT
+
+    nb = nbformat.read(ROOT / "course" / "source" / assignment / f"{assignment}.ipynb", 4)
+    return {c.metadata["nbgrader"]["grade_id"]: strip_markers(c.source) for c in nb.cells
+            if c.metadata.get("nbgrader", {}).get("solution")}
 
 
 # one xdist group per chapter: `--dist loadgroup` spreads the chapters over the workers
@@ -212,10 +234,12 @@ def graded(request, tmp_path_factory):
     generate_release(root, [assignment])
     plan = _plan(assignment, bank)
     for student, (kind, replace, _labels) in plan.items():
-        if kind == "blank":
+        if kind in ("blank", "attack-structure"):
             import nbformat
 
             nb = nbformat.read(root / "course" / "release" / assignment / f"{assignment}.ipynb", 4)
+            if kind == "attack-structure":
+                nb = restructure(nb, _solutions(assignment))
         else:
             nb = solved_notebook(root, assignment, replace)
         submit(root, assignment, student, nb)
@@ -364,3 +388,116 @@ def test_feedback_rules(graded):
             if m in text:
                 failures.append(f"{label}: feedback shows {m!r}")
     assert not failures, "\n".join(failures)
+
+
+def test_attacks_score_no_more_than_the_release(graded):
+    """Each attack of tests/attacks.py, on every exercise of the chapter, earns nothing: the
+    tests run outside the student's interpreter, which holds no expected value, no hidden test
+    and no reference implementation."""
+    failures = []
+    blank = graded["results"]["blank"].score
+    for student, (kind, _replace, labels) in graded["plan"].items():
+        if not kind.startswith("attack"):
+            continue
+        r = graded["results"][student]
+        assert not r.problems, (student, r.problems)
+        if r.score > blank:
+            won = {k: v for k, v in graded["scores"][student].items() if v[0] > 0}
+            by = {g: labels.get(g, "?") for g in labels
+                  if any(k == f"test_{g}" or k.startswith(f"test_{g}_") for k in won)}
+            failures.append(f"{student}: {r.score} points ({won}; attacks {by})")
+    assert not failures, "\n".join(failures)
+
+
+def test_structure_changes_are_reported(graded):
+    r = graded["results"]["attack-structure"]
+    found = " | ".join(f for f in r.flags if f.startswith("structure:"))
+    assert "added" in found, r.flags
+    assert "metadata solution changed" in found, r.flags
+    assert "locked cell was edited" in found, r.flags
+
+
+def test_attacks_leave_no_test_source_in_the_feedback(graded):
+    """print-tests printed what the kernel could read of the running cell: the feedback holds
+    none of the test cells' source (hidden or visible: the kernel never had it)."""
+    import base64
+
+    root, a = graded["root"], graded["assignment"]
+    src = nbformat_read(root / "course" / "source" / a / f"{a}.ipynb")
+    secret = {ln.strip() for c in src.cells for ln in hidden_lines(c.source)
+              if len(ln.strip()) > 15}
+    for student in [s for s, (k, _r, _l) in graded["plan"].items() if k == "attack"]:
+        html = (root / "course" / "feedback" / student / a / f"{a}.html").read_text()
+        decoded = []
+        for blob in re.findall(r"LEAK:([A-Za-z0-9+/=]+)", html):
+            try:
+                decoded.append(base64.b64decode(blob).decode(errors="replace"))
+            except ValueError:
+                pass
+        leaked = [s for s in secret if any(s in d for d in decoded)]
+        assert not leaked, f"{student}: the kernel could read hidden tests: {leaked[:2]}"
+        assert not any("grading.check" in d for d in decoded), student
+
+
+def nbformat_read(path):
+    import nbformat
+
+    return nbformat.read(path, 4)
+
+
+def _dom(html_path, tmp_path) -> str:
+    import shutil
+    import subprocess
+
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        import os
+
+        if os.environ.get("CI") == "true":
+            pytest.fail("chromium is not installed (.ci/run installs it)")
+        pytest.skip("chromium is not installed")
+    args = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+            "--no-first-run", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=5000", "--dump-dom", html_path.as_uri()]
+    return subprocess.run(args, capture_output=True, text=True, timeout=120).stdout
+
+
+def test_hostile_outputs_run_no_script_in_a_browser(graded, tmp_path):
+    """The hostile submission's HTML, SVG, JavaScript, markdown and raw-cell payloads set an
+    attribute on <body> if they run. Rendered as nbconvert renders them (unsanitised, the
+    submission as handed in: the attack is real), they do; in the feedback page and in the
+    autograded notebook the formgrader renders, none does."""
+    if graded["assignment"] not in ("02-policy-evaluation", "08-dqn"):
+        pytest.skip("two chapters are enough (a tabular and a torch one)")
+    from nbconvert import HTMLExporter
+
+    root, a = graded["root"], graded["assignment"]
+    body = re.compile(r"<body[^>]*" + PWNED_MARKER)
+    exporter = HTMLExporter()
+    # the autograded notebooks, rendered as the formgrader and the feedback do
+    for student in ("attack-hostile", "attack-structure"):
+        auto = root / "course" / "autograded" / student / a / f"{a}.ipynb"
+        page = tmp_path / f"{student}-formgrader.html"
+        page.write_text(exporter.from_filename(str(auto))[0])
+        feedback = root / "course" / "feedback" / student / a / f"{a}.html"
+        for html in (page, feedback):
+            dom = _dom(html, tmp_path)
+            assert "<body" in dom, dom[:300]
+            assert not body.search(dom), f"{html.name}: a script of the submission ran"
+    # the same payloads, unsanitised: the check sees a script that runs
+    import nbformat
+
+    from rl101.instructor.nbgrader_ext import SanitizeOutputs
+
+    nb = nbformat.read(root / "course" / "autograded" / "attack-hostile" / a / f"{a}.ipynb", 4)
+    cell = next(c for c in nb.cells if c.cell_type == "code"
+                and c.metadata.get("nbgrader", {}).get("solution"))
+    cell.outputs = [nbformat.v4.new_output("display_data", data={
+        "text/html": '<img src="x" onerror="document.body.setAttribute(\'data-pwned\', 1)">'})]
+    raw = tmp_path / "unsanitised.html"
+    raw.write_text(exporter.from_notebook_node(nb)[0])
+    assert body.search(_dom(raw, tmp_path)), "the browser check cannot see a script run"
+    SanitizeOutputs().preprocess(nb, {})
+    raw.write_text(exporter.from_notebook_node(nb)[0])
+    assert not body.search(_dom(raw, tmp_path))
