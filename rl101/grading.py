@@ -604,7 +604,11 @@ def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
     if _getattr(_type(fn), "_rl101_remote", False) is True:
         # graded: fn is a proxy for the student's function in the sandboxed kernel, where
         # the reference implementations do not exist (rl101.instructor.kernel_view); nothing
-        # to guard in this process, and its own rl101 must keep working
+        # to guard in this process, and its own rl101 must keep working. The modules are
+        # imported all the same, as the guard does in-process: the tests may use them as
+        # attributes of rl101 (rl101.td) without an import of their own.
+        for m in targets:
+            _import_module(m)
         with _redirect_stderr(_StringIO()), _catch_warnings():
             _simplefilter("ignore")
             return fn(*args, **kwargs)
@@ -634,6 +638,9 @@ def repeat(fn: Callable, n: int, *args, **kwargs) -> list:
     args = _tuple(_copy_arg(a) for a in args)
     kwargs = {k: _copy_arg(v) for k, v in kwargs.items()}
     if _getattr(_type(fn), "_rl101_remote", False) is True:
+        for m in REFERENCE_MODULES:  # as call() does (see there)
+            if m not in TORCH_MODULES or "torch" in _sys.modules:
+                _import_module(m)
         with _redirect_stderr(_StringIO()), _catch_warnings():
             _simplefilter("ignore")
             return fn._rl101_repeat(n, args, kwargs)

@@ -568,14 +568,18 @@ class TrustedCells:
         self.link = link
         self.ns: dict[str, Any] = {"__name__": name, "__builtins__": builtins}
         self.from_kernel: dict[str, Any] = {}
+        # every name a test cell has looked up in the kernel so far: functions defined by an
+        # earlier test cell may use them at any later time, so each cell fetches them afresh
+        self.kernel_names: set[str] = set()
 
     def _bind_kernel_names(self, source: str) -> None:
         for name, value in self.from_kernel.items():
             if self.ns.get(name) is value:
                 del self.ns[name]
         self.from_kernel = {}
-        wanted = sorted(n for n in loaded_names(source)
-                        if n not in self.ns and not hasattr(builtins, n))
+        self.kernel_names |= {n for n in loaded_names(source)
+                              if n not in self.ns and not hasattr(builtins, n)}
+        wanted = sorted(n for n in self.kernel_names if n not in self.ns)
         if wanted:
             self.from_kernel = self.link.resolve(wanted)
             self.ns.update(self.from_kernel)
