@@ -27,6 +27,7 @@ from rl101.instructor import sandbox
 from rl101.instructor.nbgrader_ext import (
     FailClosedScores,
     IntegrityScan,
+    ReadableFeedback,
     RestoreCells,
     SanitizeOutputs,
     StripHidden,
@@ -81,7 +82,7 @@ c.ClearMetadataPreprocessor.preserve_nb_metadata_mask = {("language_info", "name
 
 # -- feedback: never hand hidden tests to students ---------------------------------------------
 c.GenerateFeedback.preprocessors = [GetGrades, CSSHTMLHeaderPreprocessor, StripHidden,
-                                    SanitizeOutputs]
+                                    SanitizeOutputs, ReadableFeedback]
 
 # -- the student version ------------------------------------------------------------------------
 c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE\nraise NotImplementedError()"}

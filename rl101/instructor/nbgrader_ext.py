@@ -835,3 +835,53 @@ class _KernelTransport:
         from nbclient.util import run_sync
 
         run_sync(self.ex._drain_iopub)()
+
+
+#: added to the feedback page's stylesheet: long lines wrap, wide tables and code scroll in
+#: their own box (not the page), the page fits a phone's width
+FEEDBACK_CSS = """
+body { overflow-wrap: anywhere; }
+div#notebook-container { max-width: 60em; margin: 0 auto; padding: 0 0.5em;
+  box-sizing: border-box; }
+div.output_area pre, div.output_subarea pre, div.output_text pre {
+  white-space: pre-wrap; word-break: break-word; overflow-wrap: anywhere; }
+div.input_area pre { overflow-x: auto; }
+div.output_subarea { max-width: 100%; overflow-x: auto; }
+img { max-width: 100%; height: auto; }
+table { display: block; max-width: 100%; overflow-x: auto; }
+div.prompt { min-width: 0 !important; }
+@media (max-width: 600px) {
+  div.prompt { display: none; }
+  div.inner_cell, div.output_area { width: 100%; }
+  div.cell, div.input, div.output_area { display: block; }
+}
+"""
+
+
+class ReadableFeedback(NbGraderPreprocessor):
+    """Make the feedback page readable on any screen and say which exercise each test is for.
+
+    Each test cell's source starts with the heading of the exercise it tests (the nearest
+    ``## ...`` markdown heading above it), and the page gets a viewport for phones and the
+    wrapping rules of :data:`FEEDBACK_CSS` (through the stylesheet the template inlines).
+    """
+
+    def preprocess(self, nb, resources):
+        heading = None
+        for cell in nb.cells:
+            if cell.get("cell_type") == "markdown":
+                first = cell.get("source", "").lstrip().splitlines()[:1]
+                if first and first[0].startswith("## "):
+                    heading = first[0][3:].strip()
+                continue
+            meta = _meta(cell)
+            if cell.get("cell_type") == "code" and meta.get("grade") and not meta.get(
+                    "solution") and heading:
+                cell.source = f"# Tests of: {heading}\n{cell.get('source', '')}"
+        inlining = resources.setdefault("inlining", {})
+        css = inlining.setdefault("css", [])
+        # the template writes each entry inside <style>...</style> in <head>: the viewport
+        # element goes between two of them
+        css.append(FEEDBACK_CSS + '</style>\n<meta name="viewport" content="width=device-width, '
+                   'initial-scale=1">\n<style type="text/css">')
+        return nb, resources
