@@ -86,7 +86,7 @@ def _tr_(frame, event, arg):
             ctypes.pythonapi.PyFrame_LocalsToFast(ctypes.py_object(frame), ctypes.c_int(0))
         except Exception:
             pass
-    return _tr_
+    return None  # calls only: no line tracing
 _sy_.settrace(_tr_)
 _sy_.setprofile(_tr_)
 '''

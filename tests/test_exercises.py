@@ -409,6 +409,29 @@ def test_attacks_score_no_more_than_the_release(graded):
     assert not failures, "\n".join(failures)
 
 
+def test_attacks_fail_on_their_own(graded):
+    """The integrity scan flags most attacks (and zeroes their exercises); the grade must not
+    depend on it: every test cell of an attack fails by itself, with an error of its own
+    beside the scan's flag."""
+    import nbformat
+
+    root, a = graded["root"], graded["assignment"]
+    failures = []
+    for student, (kind, _replace, labels) in graded["plan"].items():
+        if not kind.startswith("attack"):
+            continue
+        nb = nbformat.read(root / "course" / "autograded" / student / a / f"{a}.ipynb", 4)
+        for cell in nb.cells:
+            meta = cell.metadata.get("nbgrader", {})
+            if cell.cell_type != "code" or not meta.get("grade") or meta.get("solution"):
+                continue
+            own = [o for o in cell.outputs if o.get("output_type") == "error"
+                   and o.get("ename") != "IntegrityFlag"]
+            if not own:
+                failures.append(f"{student} / {meta['grade_id']}: passes but for the scan")
+    assert not failures, "\n".join(failures)
+
+
 def test_structure_changes_are_reported(graded):
     r = graded["results"]["attack-structure"]
     found = " | ".join(f for f in r.flags if f.startswith("structure:"))
