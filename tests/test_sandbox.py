@@ -983,14 +983,18 @@ def test_own_folder_libraries_and_scratch_work_in_the_copy(copied):
         print(open("data.txt").read().count("ALICE-OWN-WORK"))
         import numpy as np, rl101, rl101.dp, rl101.grading
         from rl101 import envs
-        sol = rl101.dp.value_iteration(envs.little_mdp())
-        print(rl101.__file__, sol.V.shape)
+        print(rl101.__file__, envs.little_mdp().dense_P().shape)
+        try:
+            rl101.dp.value_iteration(envs.little_mdp())
+            print("reference VISIBLE")
+        except NotImplementedError as e:
+            print("reference", str(e).split(" ")[0])
         try:
             import rl101.instructor.sandbox
             print("instructor VISIBLE")
         except ImportError as e:
-            print("instructor", type(e).__name__, os.listdir(os.path.join(rl101.__path__[0],
-                                                                          "instructor")))
+            print("instructor", type(e).__name__,
+                  os.path.exists(os.path.join(rl101.__path__[0], "instructor")))
         home = os.environ["HOME"]
         open(os.path.join(home, "scratch.txt"), "w").write("ok")
         open("/tmp/scratch.txt", "w").write("ok")
@@ -999,9 +1003,12 @@ def test_own_folder_libraries_and_scratch_work_in_the_copy(copied):
     assert r.status == "ok", r
     lines = r.stdout.splitlines()
     assert lines[0] == "1"
-    assert lines[1] == f"{rl101.__file__} (3,)"  # the very path the editable finder maps to
-    assert lines[2] == "instructor ModuleNotFoundError []"
-    assert lines[3] == f"{sandbox.SCRATCH_HOME} {sandbox.SCRATCH_HOME} True"
+    # the very path the editable finder maps to, with the scaffolding (envs, MDP) there, the
+    # reference implementations withheld (rl101.instructor.kernel_view) and no instructor code
+    assert lines[1] == f"{rl101.__file__} (3, 3, 3)"
+    assert lines[2] == "reference rl101.dp.value_iteration"
+    assert lines[3] == "instructor ModuleNotFoundError False"
+    assert lines[4] == f"{sandbox.SCRATCH_HOME} {sandbox.SCRATCH_HOME} True"
 
 
 @needs_bwrap

@@ -2,11 +2,13 @@
 
 Modules: ``cli`` (the ``rl101`` command), ``pipeline`` (release notebooks, the website, the
 student bundle), ``grader`` (``rl101 grade``: batch auto-grading, feedback, grades),
-``nbgrader_ext`` (nbgrader preprocessors: restore cells, resilient execution, integrity scan,
-hidden-test stripping), ``integrity`` (AST scan of solution cells), ``similarity``
-(``rl101 similarity``: solution cells against rl101's source and between students, winnowed
-fingerprints), ``sandbox`` (the
-bubblewrap kernel that runs student code), ``sphinx_math`` (MathJax served from the build),
+``nbgrader_ext`` (nbgrader preprocessors: the two-process execution, structure check, restore
+cells, integrity scan, sanitised outputs, hidden-test stripping), ``trusted`` (the test cells'
+side of the data-only link to the student's kernel), ``kernel_view`` (the kernel's copy of
+``rl101``, without the reference implementations), ``integrity`` (AST scan of solution cells),
+``similarity`` (``rl101 similarity``: solution cells against rl101's source and between
+students, winnowed fingerprints), ``sandbox`` (the bubblewrap kernel that runs student code),
+``sphinx_math`` (MathJax served from the build),
 ``chapters`` (the chapter registry that the pipeline, the toc check and the tests read).
 """
 
