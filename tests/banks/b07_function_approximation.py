@@ -116,11 +116,30 @@ WRONG = [
      _sg(step="w + alpha * (target - w @ x) * (x - (0.0 if done else gamma) * x2)")),
     ("semi_gradient_td0_update", "gamma on the reward too",
      _sg(target="gamma * (r if done else r + w @ x2)")),
+    ("semi_gradient_td0_update", "`done is True`: an np.bool_ or 0/1 flag bootstraps through the end",
+     _sg(target="r if done is True else r + gamma * (w @ x2)")),
+    ("semi_gradient_td0_update", "updates the caller's w in place (w += ...)",
+     '''def semi_gradient_td0_update(w, x, r, x2, done, alpha, gamma):
+    x, x2 = np.asarray(x, dtype=float), np.asarray(x2, dtype=float)
+    target = r if done else r + gamma * (w @ x2)
+    w += alpha * (target - w @ x) * x
+    return w
+'''),
+    ("semi_gradient_td0_update", "np.zeros_like(w): integer weights truncated",
+     '''def semi_gradient_td0_update(w, x, r, x2, done, alpha, gamma):
+    x, x2 = np.asarray(x, dtype=float), np.asarray(x2, dtype=float)
+    target = r if done else r + gamma * (w @ x2)
+    new = np.zeros_like(w)
+    new[:] = w + alpha * (target - w @ x) * x
+    return new
+'''),
     # -- lstd -------------------------------------------------------------------------------
     ("lstd", "terminal next states keep their features (done ignored)", _lstd(next_rows="X2")),
     ("lstd", "A transposed: (X - gamma X2)^T X", _lstd(A="(X - gamma * X2).T @ X")),
     ("lstd", "b built from the next features", _lstd(b="X2.T @ r + 1e-3 * X.T @ r")),
     ("lstd", "gamma forgotten", _lstd(A="X.T @ (X - X2)")),
+    ("lstd", "~done without converting: 0/1 integer flags become -1/-2",
+     _lstd(next_rows="X2 * (~np.asarray(done))[:, None]")),
     ("lstd", "least-squares regression of r on X (no bootstrapping)", _lstd(A="X.T @ X")),
     # -- lsq_q_iteration --------------------------------------------------------------------
     ("lsq_q_iteration", "the RL 101 deck's argmax: a step that increases the squared error",
@@ -181,3 +200,43 @@ def project(v, Phi, mu):
     return rl101.fa.project(v, Phi, mu)
 ''',
 }
+
+#: (label of a WRONG entry, texts its feedback must show, texts it must not show): every
+#: "likely mistake" hint of the visible tests fires for its mistake
+FEEDBACK = [
+    ("terminal next states keep their features (done ignored)",
+     ["zero the rows of X2 where done"], []),
+    ("A transposed: (X - gamma X2)^T X", ["A = X^T (X - gamma X2), not (X - gamma X2)^T X"], []),
+    ("the SCOOL deck's sign: w - alpha delta x", ["gradient DEScent on the squared error"], []),
+    ("the SCOOL deck's V(x_{t+1}): updated along x(s')", ["update along x(s), the state just left"],
+     []),
+    ("`done is True`: an np.bool_ or 0/1 flag bootstraps through the end",
+     ["test it with `if done:`"], []),
+    ("np.zeros_like(w): integer weights truncated", ["integer weights: compute in floats"], []),
+    ("updates the caller's w in place (w += ...)", ["the caller's w after the call"], []),
+    ("~done without converting: 0/1 integer flags become -1/-2", ["~ on 0/1 integers"], []),
+]
+
+#: correct answers written differently from the solution: full marks, no flag
+CORRECT = [
+    ("semi_gradient_td0_update", "loops over the features, float(done) mask",
+     '''def semi_gradient_td0_update(w, x, r, x2, done, alpha, gamma):
+    w = [float(v) for v in w]
+    x, x2 = [float(v) for v in x], [float(v) for v in x2]
+    v_s = sum(wi * xi for wi, xi in zip(w, x))
+    v_next = sum(wi * xi for wi, xi in zip(w, x2))
+    delta = float(r) + gamma * (1.0 - float(bool(done))) * v_next - v_s
+    return np.array([wi + alpha * delta * xi for wi, xi in zip(w, x)])
+'''),
+    ("lstd", "sums of outer products, np.where on the flags",
+     '''def lstd(X, r, X2, done, gamma):
+    X, X2, r = np.array(X, dtype=float), np.array(X2, dtype=float), np.array(r, dtype=float)
+    keep = np.where(np.asarray(done).astype(bool), 0.0, 1.0)
+    A = np.zeros((X.shape[1], X.shape[1]))
+    b = np.zeros(X.shape[1])
+    for x, ri, x2, k in zip(X, r, X2, keep):
+        A += np.outer(x, x - gamma * k * x2)
+        b += ri * x
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+'''),
+]
