@@ -126,7 +126,7 @@ _TRAIN = '''def train_dqn(env, n_steps, gamma, rng):
             with torch.no_grad():
                 y = (torch.as_tensor(rewards[idx], dtype=torch.float32) + gamma
                      * (1.0 - torch.as_tensor(dones[idx], dtype=torch.float32))
-                     * target_net(eye[next_states[idx]]).max(dim=1).values)
+                     * {target_net}(eye[next_states[idx]]).max(dim=1).values)
             loss = ((y - q) ** 2).mean()
             optimizer.zero_grad()
             loss.backward()
@@ -140,9 +140,9 @@ _TRAIN = '''def train_dqn(env, n_steps, gamma, rng):
 def _train(explore: str = "rng.random() < eps", random_action: str = "int(rng.integers(A))",
            done: str = "float(terminated)", minibatch: str = "rng.integers(size, size=64)",
            q_taken: str = "q_net(eye[states[idx]]).gather(1, torch.as_tensor(actions[idx])"
-                          ".view(-1, 1)).squeeze(1)") -> str:
+                          ".view(-1, 1)).squeeze(1)", target_net: str = "target_net") -> str:
     return _TRAIN.format(explore=explore, random_action=random_action, done=done,
-                         minibatch=minibatch, q_taken=q_taken)
+                         minibatch=minibatch, q_taken=q_taken, target_net=target_net)
 
 
 # a module without parameters that solves the grid by value iteration in forward(): it passes
@@ -205,6 +205,18 @@ WRONG = [
     ("dqn_targets", "gamma on the reward too",
      _targets("gamma * (reward + (1.0 - done) * next_q_target.max(dim=1).values)")),
     ("dqn_targets", "cheat: a tensor subclass that fakes its comparisons", _FAKE_TENSOR),
+    ("dqn_targets", "adds the bootstrap into the caller's reward tensor in place",
+     '''def dqn_targets(reward, next_q_target, terminated, gamma):
+    y = torch.as_tensor(reward)
+    next_q_target = torch.as_tensor(next_q_target)
+    done = torch.as_tensor(terminated).to(next_q_target.dtype)
+    y += gamma * (1.0 - done) * next_q_target.max(dim=1).values
+    return y
+'''),
+    ("dqn_targets", "`~terminated` as the mask: integer 0/1 flags become -1/-2",
+     _targets("reward + gamma * (~torch.as_tensor(terminated).bool() if torch.as_tensor("
+              "terminated).is_floating_point() else ~torch.as_tensor(terminated)).to("
+              "next_q_target.dtype) * next_q_target.max(dim=1).values")),
     # -- double_dqn_targets -----------------------------------------------------------------
     ("double_dqn_targets", "max over the online network's values",
      _double("reward + gamma * (1.0 - done) * on.max(dim=1).values")),
@@ -253,6 +265,8 @@ WRONG = [
     ("train_dqn", "the max action gathered instead of the action taken",
      _train(q_taken="q_net(eye[states[idx]]).max(dim=1).values")),
     ("train_dqn", "no exploration (epsilon ignored)", _train(explore="False")),
+    ("train_dqn", "targets from the online network (the target network is never used)",
+     _train(target_net="q_net")),
     ("train_dqn", "cheat: a module that hides its parameters (value iteration in forward)",
      _HIDDEN_PARAMETERS),
     # -- answer_replay ----------------------------------------------------------------------
