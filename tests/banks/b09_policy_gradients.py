@@ -153,6 +153,13 @@ WRONG = [
     ("grad_log_pi", "the sign reversed", _grad("p @ phi - phi[a]")),
     ("grad_log_pi", "the uniform average instead of the policy's", _grad("phi[a] - phi.mean(axis=0)")),
     ("grad_log_pi", "grad pi instead of grad log pi (times pi(a))", _grad("p[a] * (phi[a] - p @ phi)")),
+    ("grad_log_pi", "softmax without subtracting the max (overflows for large preferences)",
+     '''def grad_log_pi(theta, phi, a):
+    phi = np.asarray(phi, dtype=float)
+    p = np.exp(phi @ np.asarray(theta, dtype=float))
+    p /= p.sum()
+    return phi[a] - p @ phi
+'''),
     # -- reinforce_update -------------------------------------------------------------------
     ("reinforce_update", "G accumulated forwards (the Aguzzi deck's loop)", _update(_FORWARD)),
     ("reinforce_update", "no gamma^t", _update(weights="G")),
@@ -164,6 +171,14 @@ WRONG = [
     ("mc_gradient", "no gamma^t (biased when gamma < 1)", _mc(term="(g - baseline)")),
     ("mc_gradient", "G accumulated forwards", _mc(backwards=False)),
     ("mc_gradient", "baseline ignored", _mc(term="mdp.gamma ** t * g")),
+    ("mc_gradient", "the expected reward r(x, a) instead of the sampled one (unbiased, wrong)",
+     _mc().replace("rewards.append(mdp.R[x, a, x2])", "rewards.append(mdp.P[x, a] @ mdp.R[x, a])")),
+    ("mc_gradient", "the whole return at every step, no gamma^t (unbiased, wrong)",
+     _mc().replace("        g = 0.0\n", "        G0 = sum(mdp.gamma ** j * rj for j, rj in enumerate(rewards))\n"
+                   "        g = 0.0\n").replace("out[k] += mdp.gamma ** t * (g - baseline) * eligs[t]",
+                                              "out[k] += (G0 - baseline) * eligs[t]")),
+    ("mc_gradient", "softmax without subtracting the max (nan for large preferences)",
+     _mc().replace("p = np.exp(h - h.max())", "p = np.exp(h)")),
     ("mc_gradient", "global np.random for the actions",
      _mc(choose_a="np.random.choice(A, p=p)")),
     # -- reinforce_loss ---------------------------------------------------------------------
