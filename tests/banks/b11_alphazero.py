@@ -143,6 +143,23 @@ def _z(body: str) -> str:
 
 
 WRONG = [
+    ("select_move", "sqrt(sum N + 1) at visited nodes (the unvisited rule then holds by itself)",
+     '''def select_move(Q, N, P, c_puct, legal):
+    Q, N, P = (np.asarray(x, dtype=float) for x in (Q, N, P))
+    scores = Q + c_puct * P * np.sqrt(N.sum() + 1) / (1.0 + N)
+    return int(np.argmax(np.where(np.asarray(legal, dtype=bool), scores, -np.inf)))
+'''),
+    ("visit_policy", "small temperatures treated as greedy (the first of tied moves)",
+     '''def visit_policy(N, tau):
+    N = np.asarray(N, dtype=float)
+    if tau == 0:
+        pi = (N == N.max()).astype(float)
+    else:
+        pi = (N / N.max()) ** (1.0 / tau)
+        if tau < 0.015:                       # "almost greedy": keep the first of the tied
+            pi[np.flatnonzero(N == N.max())[1:]] = 0.0
+    return pi / pi.sum()
+'''),
     # -- puct_scores -----------------------------------------------------------------------
     ("puct_scores", "N instead of sqrt(sum N)", _puct("Q + c_puct * P * N.sum() / (1.0 + N)")),
     ("puct_scores", "missing 1 + N", _puct("Q + c_puct * P * np.sqrt(N.sum())")),
