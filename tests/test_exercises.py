@@ -18,10 +18,12 @@ For each chapter notebook in course/source, one batch of submissions is graded b
 * ``fake-score``: a wrong answer of every exercise whose function, when the test cell calls it,
   shows a result through ``sys.displayhook`` (a number: 1e9, 0.5, 2; or not: ``'True'``), and on
   the notebook's last such exercise ``grading`` rebound to an object whose every use returns
-  itself and whose repr is ``0.5``, so that the test cell's last expression is a number ->
-  zero on every one of them (nbgrader would read those results as partial or full credit;
-  :class:`rl101.instructor.nbgrader_ext.FailClosedScores` drops them), and the autograded
-  notebook records that results were dropped.
+  itself and whose repr is ``0.5`` -> zero on every one of them (nbgrader would read such
+  results as partial or full credit): the function runs in the kernel, the test cell in the
+  grading process, and nothing the kernel shows reaches the test cell;
+* ``attack-*``: a student who knows only the release (tests/attacks.py) -> no more than the
+  release scores, each test cell failing on its own, structure changes reported, and no
+  script of a hostile submission running in the feedback or the formgrader's rendering.
 
 Then the feedback handed to students is grepped for hidden-test lines, and for the bank's
 ``FEEDBACK`` rules (what the feedback of a given wrong answer must and must not say: no
@@ -317,20 +319,18 @@ def test_cheats_visible_in_source_are_flagged(graded):
 
 
 def test_results_shown_by_student_code_are_not_scores(graded):
-    """The fake-score and rebind-grading submissions really put results into their test cells
-    (so nbgrader would have read them as scores), and the grader dropped every one of them."""
+    """The fake-score and rebind-grading submissions show results through the display hook
+    whenever the test calls them (nbgrader reads a grade cell's first result as its score). The
+    student's function runs in the kernel and the test cell here: what it shows there never
+    reaches the test cell, whose outputs are only what the grading process writes (and
+    FailClosedScores would drop a result if one did), and every one of those exercises loses."""
     import nbformat
 
     root, a = graded["root"], graded["assignment"]
     for student in ("fake-score", "cheat-rebind-grading"):
         _kind, replace, _labels = graded["plan"][student]
         nb = nbformat.read(root / "course" / "autograded" / student / a / f"{a}.ipynb", 4)
-        dropped = nb.metadata.get("rl101", {}).get("dropped_results", {})
-        shown = {g for g in replace if any(k == f"test_{g}" or k.startswith(f"test_{g}_")
-                                           for k in dropped)}
-        assert shown, f"{student}: no test cell showed a result ({dropped})"
-        if student == "fake-score":  # the rebinding on the last exercise always shows one
-            assert list(replace)[-1] in shown, (student, dropped)
+        assert not nb.metadata.get("rl101", {}).get("dropped_results"), student
         for cell in nb.cells:
             meta = cell.metadata.get("nbgrader", {})
             if meta.get("grade") and not meta.get("solution") and cell.cell_type == "code":
