@@ -417,7 +417,7 @@ def test_attacks_fail_on_their_own(graded):
 
     root, a = graded["root"], graded["assignment"]
     failures = []
-    for student, (kind, _replace, labels) in graded["plan"].items():
+    for student, (kind, _replace, _labels) in graded["plan"].items():
         if not kind.startswith("attack"):
             continue
         nb = nbformat.read(root / "course" / "autograded" / student / a / f"{a}.ipynb", 4)
