@@ -27,6 +27,10 @@ class Chapter:
     page: str = ""  # "book/NN-name.md"
     notebook: str = ""  # "course/source/NN-name/NN-name.ipynb"
     bank: str = ""  # "tests/banks/bNN_name.py": typical wrong answers of its exercises
+    #: scaffolding that answers one of the chapter's exercises, withheld from the grading
+    #: kernel of this chapter besides the reference modules ("rl101.module:Qual.name"; see
+    #: rl101.instructor.kernel_view): chapter 2 asks for P^pi and r^pi, which MDP computes
+    withheld: tuple[str, ...] = ()
 
     def __post_init__(self):
         if not self.slug.startswith(f"{self.number:02d}-"):
@@ -56,10 +60,14 @@ class Chapter:
 
 
 CHAPTERS: tuple[Chapter, ...] = (
-    Chapter(1, "01-mdps", "Markov decision processes", ("rl101.mdp", "rl101.envs")),
-    Chapter(2, "02-policy-evaluation", "Policy evaluation", ("rl101.dp", "rl101.mc")),
+    Chapter(1, "01-mdps", "Markov decision processes", ("rl101.mdp", "rl101.envs"),
+            withheld=("rl101.envs.classic:dice21", "rl101.envs.classic:Dice21Env.__init__",
+                      "rl101.mdp:MDP.policy_matrix", "rl101.mdp:MDP.backup")),
+    Chapter(2, "02-policy-evaluation", "Policy evaluation", ("rl101.dp", "rl101.mc"),
+            withheld=("rl101.mdp:MDP.policy_matrix", "rl101.mdp:MDP.backup")),
     Chapter(3, "03-policy-iteration", "Policy iteration, value iteration and linear programming",
-            ("rl101.dp", "rl101.lp", "rl101.plots", "rl101.widgets")),
+            ("rl101.dp", "rl101.lp", "rl101.plots", "rl101.widgets"),
+            withheld=("rl101.mdp:MDP.policy_matrix", "rl101.mdp:MDP.backup")),
     Chapter(4, "04-td-learning", "Temporal-difference learning", ("rl101.td",)),
     Chapter(5, "05-q-learning-sarsa", "Q-learning and SARSA",
             ("rl101.control", "rl101.schedules")),

@@ -17,7 +17,10 @@ In the copy:
   ``Learned``, ``Trained``, history dtypes) still import, but no algorithm runs;
 * everything else (``rl101.mdp``, ``rl101.envs``, ``rl101.grading``, ``rl101.plots``,
   ``rl101.schedules``, ``rl101.testing``, ...) is the same file: the scaffolding the notebooks'
-  set-up cells and solutions use.
+  set-up cells and solutions use, except the functions a chapter's registry row names in
+  ``withheld`` (scaffolding that answers one of its exercises: chapter 2 asks for
+  ``bellman_matrices``, which ``MDP.policy_matrix`` computes); the launcher knows the chapter
+  from the kernel's working directory (nbgrader runs it in ``.../<student>/<NN-slug>``).
 
 A student can still paste the public source into a solution cell: that is the similarity
 report's business (``rl101 similarity``), not the grader's.
@@ -73,14 +76,17 @@ def _key(pkg: Path) -> str:
 
 
 class _Withhold(ast.NodeTransformer):
-    def __init__(self, module: str, keep: set[str]):
+    """Replace function bodies: all but ``keep``, or, given ``only``, just those."""
+
+    def __init__(self, module: str, keep: set[str], only: set[str] | None = None):
         self.module = module
         self.keep = keep
+        self.only = only
         self.scope: list[str] = []
 
     def _stub(self, node):
         qual = ".".join([*self.scope, node.name])
-        if qual in self.keep:
+        if qual in self.keep or (self.only is not None and qual not in self.only):
             return node
         doc = ast.get_docstring(node, clean=False)
         body: list[ast.stmt] = [ast.Expr(ast.Constant(doc))] if doc is not None else []
@@ -104,9 +110,11 @@ class _Withhold(ast.NodeTransformer):
         return node
 
 
-def withhold(source: str, module: str, keep: set[str] | frozenset = frozenset()) -> str:
-    """``source`` with every function and method body replaced by a ``raise`` naming it."""
-    tree = _Withhold(module, set(keep)).visit(ast.parse(source))
+def withhold(source: str, module: str, keep: set[str] | frozenset = frozenset(),
+             only: set[str] | None = None) -> str:
+    """``source`` with every function and method body (or only those named in ``only``)
+    replaced by a ``raise`` naming it."""
+    tree = _Withhold(module, set(keep), only).visit(ast.parse(source))
     return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
 
 
@@ -115,16 +123,33 @@ def _withheld(name: str) -> bool:
     return any(name == m or name.startswith(m + ".") for m in WITHHELD_MODULES)
 
 
-def build(pkg: Path, dest: Path) -> None:
-    """Write the kernel's copy of the package ``pkg`` into ``dest`` (a new directory)."""
+def _extra(names) -> dict[str, set[str]]:
+    """``("rl101.mdp:MDP.backup", ...)`` as {module without "rl101.": {qualnames}}."""
+    out: dict[str, set[str]] = {}
+    for item in names:
+        module, sep, qual = item.partition(":")
+        if not sep or not module.startswith("rl101.") or not qual:
+            raise ValueError(f"withheld name {item!r}: expected 'rl101.module:Qual.name'")
+        out.setdefault(module.removeprefix("rl101."), set()).add(qual)
+    return out
+
+
+def build(pkg: Path, dest: Path, extra=()) -> None:
+    """Write the kernel's copy of the package ``pkg`` into ``dest`` (a new directory);
+    ``extra``: scaffolding functions withheld too (``"rl101.module:Qual.name"``)."""
     dest.mkdir(parents=True)
+    more = _extra(extra)
     for rel, path in _sources(pkg):
         out = dest / rel
         out.parent.mkdir(parents=True, exist_ok=True)
         name = rel.with_suffix("").as_posix().replace("/", ".").removesuffix(".__init__")
-        if rel.suffix == ".py" and _withheld(name):
-            out.write_text(withhold(path.read_text(encoding="utf-8"), f"rl101.{name}",
-                                    KEEP.get(name, set())), encoding="utf-8")
+        if rel.suffix == ".py" and (_withheld(name) or name in more):
+            source = path.read_text(encoding="utf-8")
+            if _withheld(name):
+                text = withhold(source, f"rl101.{name}", KEEP.get(name, set()))
+            else:
+                text = withhold(source, f"rl101.{name}", only=more[name])
+            out.write_text(text, encoding="utf-8")
             shutil.copystat(path, out)
         else:
             shutil.copy2(path, out)
@@ -133,18 +158,30 @@ def build(pkg: Path, dest: Path) -> None:
     compileall.compile_dir(str(dest), quiet=2, workers=1)
 
 
-def ensure_view(pkg: Path | None = None) -> Path:
+def chapter_withheld(cwd: str | os.PathLike) -> tuple[str, ...]:
+    """The chapter's own withheld scaffolding (:attr:`Chapter.withheld`) when ``cwd`` is a
+    submission's folder (``.../<student>/<NN-slug>``, where nbgrader runs its kernel)."""
+    from rl101.instructor.chapters import CHAPTERS
+
+    name = Path(cwd).name
+    return next((c.withheld for c in CHAPTERS if c.slug == name), ())
+
+
+def ensure_view(pkg: Path | None = None, extra=()) -> Path:
     """The kernel's copy of ``rl101`` for the current sources (built if needed): a directory
-    named ``rl101`` to mount where the package lives."""
+    named ``rl101`` to mount where the package lives; ``extra`` as for :func:`build`."""
     pkg = (pkg or package_dir()).resolve()
     root = cache_root()
-    final = root / _key(pkg) / "rl101"
+    extra = tuple(sorted(set(extra)))
+    key = _key(pkg) if not extra else _key(pkg) + "-" + hashlib.sha256(
+        "\n".join(extra).encode()).hexdigest()[:10]
+    final = root / key / "rl101"
     if (final / "__init__.py").exists():
         return final
     root.mkdir(parents=True, exist_ok=True, mode=0o700)
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
     try:
-        build(pkg, work / "rl101")
+        build(pkg, work / "rl101", extra)
         final.parent.mkdir(parents=True, exist_ok=True)
         try:
             os.rename(work / "rl101", final)

@@ -1054,7 +1054,8 @@ def launch(args: argparse.Namespace) -> int:
         cwd = os.getcwd()
         from rl101.instructor import kernel_view
 
-        policy = replace(policy, package_view=str(kernel_view.ensure_view()))
+        policy = replace(policy, package_view=str(kernel_view.ensure_view(
+            extra=kernel_view.chapter_withheld(cwd))))
         group = Cgroup.create(policy)
         if group is None:  # the process cap falls back to RLIMIT_NPROC (not binding root)
             kernel_argv = [sys.executable, "-c", _NPROC_SHIM, str(policy.max_procs),
