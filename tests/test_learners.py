@@ -1,0 +1,388 @@
+"""Behavioural tests of every deep learner's training loop (issue 18).
+
+Each test runs a learner end to end on a tiny problem whose answer is known, with a budget of
+seconds, and fails when a one-line bug in the loop changes that answer: the Double DQN switch,
+prioritized replay's importance weights, the sign of the actor's step, SAC's actor climbing Q,
+bootstrapping through a terminal state, AlphaZero's tau = 1 self-play targets, the
+semi-gradient of a hashed tile coder. Every margin is stated where it is asserted: either a
+bound on how often a correct loop fails, or why the seeded outcome is robust (the observed
+spread over other seeds, and how far the buggy loop lands).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from numpy.testing import assert_allclose, assert_array_equal
+
+from rl101 import ac, dqn, fa, pg
+from rl101 import alphazero as az
+from rl101.envs import games
+
+
+# -------------------------------------------------------------------------------------------
+# tiny environments with known answers
+# -------------------------------------------------------------------------------------------
+class Bandit(gym.Env):
+    """One state, ``len(means)`` actions, each ending the episode with reward ``means[a]``
+    (plus N(0, noise^2)). The terminal observation is the start observation (0): a critic
+    that bootstraps through the terminal state learns :math:`V = r / (1 - \\gamma)`, not r."""
+
+    def __init__(self, means=(1.0, 0.0), noise=0.0):
+        self.means = np.asarray(means, dtype=float)
+        self.noise = float(noise)
+        self.observation_space = gym.spaces.Discrete(1)
+        self.action_space = gym.spaces.Discrete(len(self.means))
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        r = self.means[int(action)] + self.noise * float(self.np_random.normal())
+        return 0, float(r), True, False, {}
+
+
+class TwoState(gym.Env):
+    """Two steps: in state 0 any action leads to state 1 (reward 0); in state 1 action
+    ``good[1]`` ends with reward 1, the other with 0; in state 0, action ``good[0]`` is worth
+    a reward 0.5 on the way. The best policy: ``good`` in both states."""
+
+    def __init__(self, good=(1, 0)):
+        self.good = good
+        self.observation_space = gym.spaces.Discrete(2)
+        self.action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = 0
+        return 0, {}
+
+    def step(self, action):
+        if self.s == 0:
+            self.s = 1
+            return 1, 0.5 * float(int(action) == self.good[0]), False, False, {}
+        return 1, float(int(action) == self.good[1]), True, False, {}
+
+
+class MaxBias(gym.Env):
+    """Sutton & Barto's example 6.7 with ``n`` actions everywhere: from state 0 every action
+    leads to state 1 (reward 0), from state 1 every action ends the episode with reward
+    N(0, 1). Every true action value is 0; :math:`\\max_a Q(1, a)` over noisy estimates is
+    biased upward, and so is Q(0, .) learned from it."""
+
+    def __init__(self, n=10):
+        self.observation_space = gym.spaces.Discrete(2)
+        self.action_space = gym.spaces.Discrete(n)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.s = 0
+        return 0, {}
+
+    def step(self, action):
+        if self.s == 0:
+            self.s = 1
+            return 1, 0.0, False, False, {}
+        return 1, float(self.np_random.normal()), True, False, {}
+
+
+class Skewed(gym.Env):
+    """One state, one action, one-step episodes; the reward is 10 on every 10th episode and
+    0 otherwise (deterministic): its mean is 1."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Discrete(1)
+        self.action_space = gym.spaces.Discrete(1)
+        self.k = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        self.k += 1
+        return 0, 10.0 if self.k % 10 == 0 else 0.0, True, False, {}
+
+
+class Target(gym.Env):
+    """A one-step continuous task: one observation, an action a in [-1, 1], reward
+    -(a - 0.5)^2, then the episode ends. Q(x, a) = -(a - 0.5)^2: the best action is 0.5."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action):
+        a = float(np.asarray(action).reshape(-1)[0])
+        return np.zeros(1, dtype=np.float32), -(a - 0.5) ** 2, True, False, {}
+
+
+def _rng(seed=0):
+    return np.random.default_rng(seed)
+
+
+# -------------------------------------------------------------------------------------------
+# DQN: the Double DQN switch, importance weights, terminal targets
+# -------------------------------------------------------------------------------------------
+def _max_bias_estimate(double: bool, seed: int) -> float:
+    """Mean of Q(0, .) over the actions, averaged over the second half of a run (true: 0).
+
+    A small replay memory (60 transitions) that the target network lags by a whole memory
+    makes the online network's and the target network's noise nearly independent, the
+    condition under which Double DQN's evaluation removes the max's bias."""
+    seen = []
+
+    def record(step, trained):
+        if step > 400:
+            seen.append(trained.q(0).mean())
+
+    dqn.dqn(MaxBias(), n_steps=1000, rng=_rng(seed), double=double, gamma=1.0, hidden=32,
+            lr=3e-2, batch_size=32, buffer_size=60, learning_starts=60, train_freq=2,
+            gradient_steps=1, target_update=60, loss="mse", epsilon=1.0, callback=record,
+            callback_every=20)
+    return float(np.mean(seen))
+
+
+def test_double_dqn_estimates_the_maximization_bias_lower():
+    plain, double = _max_bias_estimate(False, 0), _max_bias_estimate(True, 0)
+    # every true value is 0. Seeds 0-3 give plain 0.37-0.52 and double 0.26-0.35, a gap of
+    # 0.10-0.17; with `double` ignored the two runs are the same run (the gap is exactly 0)
+    assert plain > 0.2, f"DQN's estimate {plain:.3f}: the maximization bias should show"
+    assert plain - double > 0.05, (f"Double DQN's estimate {double:.3f} is not below DQN's "
+                                   f"{plain:.3f}: is `double` passed to the targets?")
+
+
+def _skewed_estimate(beta: float) -> float:
+    seen = []
+
+    def record(step, trained):
+        if step > 600:
+            seen.append(trained.q(0)[0])
+
+    dqn.dqn(Skewed(), n_steps=1200, rng=_rng(0), gamma=0.9, hidden=16, lr=1e-2,
+            batch_size=64, learning_starts=100, train_freq=1, gradient_steps=1,
+            target_update=10, loss="mse", epsilon=1.0, prioritized=True, priority_alpha=1.0,
+            priority_beta=beta, callback=record, callback_every=10)
+    return float(np.mean(seen))
+
+
+def test_prioritized_replay_importance_weights_remove_the_bias():
+    # rewards 0 (9 in 10) and 10 (1 in 10), one-step episodes: Q = E[r] = 1. Sampling with
+    # P(i) ~ |delta_i| (alpha = 1) without correction has its fixed point where
+    # sum |delta| delta = 0: 0.9 Q^2 = 0.1 (10 - Q)^2, Q = 2.5. With beta = 1 the weights
+    # 1 / (N P(i)) make the expected gradient the uniform one: Q = 1.
+    uncorrected, corrected = _skewed_estimate(0.0), _skewed_estimate(1.0)
+    assert_allclose(uncorrected, 2.5, atol=0.6,
+                    err_msg="without importance weights the fixed point is Q = 2.5")
+    assert_allclose(corrected, 1.0, atol=0.4,
+                    err_msg="with beta = 1 prioritized replay must estimate E[r] = 1: are "
+                            "the importance weights applied to the loss?")
+
+
+# -------------------------------------------------------------------------------------------
+# the actors must move toward the better action
+# -------------------------------------------------------------------------------------------
+def _p_best(trained, obs=0, best=0):
+    return float(trained.probs(obs)[best])
+
+
+def test_reinforce_moves_toward_the_better_arm():
+    # reward 1 for arm 0, 0 for arm 1: each update raises log pi(a) in proportion to the
+    # return, so p(arm 0) goes from 0.5 to above 0.9 in 150 episodes (0.97-0.99 over
+    # seeds 0-4); with the gradient's sign flipped it falls toward 0
+    for baseline in (False, True):
+        t = pg.reinforce(Bandit(), n_episodes=150, rng=_rng(0), baseline=baseline, hidden=16,
+                         lr=1e-2)
+        assert _p_best(t) > 0.9, f"baseline={baseline}: p(best) = {_p_best(t):.3f}"
+
+
+def test_one_step_actor_critic_moves_toward_the_better_arm():
+    t = ac.one_step_actor_critic(Bandit(), n_episodes=150, rng=_rng(0), hidden=16,
+                                 lr_actor=1e-2, lr_critic=1e-2)
+    assert _p_best(t) > 0.9, f"p(best) = {_p_best(t):.3f}: is the actor's step a descent?"
+
+
+def test_reinforce_with_critic_moves_toward_the_better_arm():
+    t = ac.reinforce_with_critic(Bandit(), n_episodes=200, rng=_rng(0), hidden=16,
+                                 episodes_per_update=4, critic_epochs=5)
+    assert _p_best(t) > 0.9, f"p(best) = {_p_best(t):.3f}"
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_on_policy_actors_move_toward_the_better_arm(algo):
+    learner = getattr(ac, algo)
+    kw = dict(n_envs=4, rollout=8, hidden=16, lr=1e-2)
+    if algo == "ppo":
+        kw.update(n_epochs=2, batch_size=None, anneal_lr=False, anneal_clip=False)
+    t = learner(Bandit(), n_steps=1600, rng=_rng(0), **kw)
+    assert _p_best(t) > 0.9, f"{algo}: p(best) = {_p_best(t):.3f}"
+
+
+@pytest.mark.parametrize("learner", ["reinforce", "one_step_actor_critic",
+                                     "reinforce_with_critic", "a2c", "ppo"])
+def test_actors_learn_a_two_state_mdp(learner):
+    # the best policy takes action 1 in state 0 and action 0 in state 1 (the index of the
+    # better action differs between the states, so a policy that ignores the state fails)
+    env = TwoState(good=(1, 0))
+    if learner == "reinforce":
+        t = pg.reinforce(env, n_episodes=300, rng=_rng(1), hidden=16, lr=1e-2)
+    elif learner in ("one_step_actor_critic", "reinforce_with_critic"):
+        t = getattr(ac, learner)(env, n_episodes=300, rng=_rng(1), hidden=16,
+                                 lr_actor=1e-2, lr_critic=1e-2)
+    else:
+        kw = dict(n_epochs=2, batch_size=None) if learner == "ppo" else {}
+        t = getattr(ac, learner)(env, n_steps=2400, rng=_rng(1), n_envs=4, rollout=8,
+                                 hidden=16, lr=1e-2, **kw)
+    assert t.probs(0)[1] > 0.8 and t.probs(1)[0] > 0.8, (t.probs(0), t.probs(1))
+
+
+# -------------------------------------------------------------------------------------------
+# critics: a terminal transition does not bootstrap
+# -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("learner", ["one_step_actor_critic", "reinforce_with_critic", "a2c",
+                                     "ppo"])
+def test_critic_does_not_bootstrap_through_a_terminal_state(learner):
+    # both arms pay 1 and end the episode; the terminal observation is the start one, so a
+    # critic that bootstraps through it converges to 1 / (1 - 0.5) = 2 instead of V = 1
+    env = Bandit(means=(1.0, 1.0))
+    if learner in ("one_step_actor_critic", "reinforce_with_critic"):
+        t = getattr(ac, learner)(env, n_episodes=200, rng=_rng(0), gamma=0.5, hidden=16,
+                                 lr_actor=1e-2, lr_critic=1e-2)
+    else:
+        kw = dict(n_epochs=2, batch_size=None) if learner == "ppo" else {}
+        t = getattr(ac, learner)(env, n_steps=1600, rng=_rng(0), gamma=0.5, n_envs=4,
+                                 rollout=8, hidden=16, lr=1e-2, **kw)
+    assert_allclose(t.value(0), 1.0, atol=0.2,
+                    err_msg=f"{learner}: V = 1 (reward 1, then terminal); 2 would mean the "
+                            "critic bootstraps through the terminal state")
+
+
+def test_dqn_does_not_bootstrap_through_a_terminal_state():
+    t = dqn.dqn(Bandit(means=(1.0, 1.0)), n_steps=600, rng=_rng(0), gamma=0.5, hidden=16,
+                lr=1e-2, batch_size=32, learning_starts=50, train_freq=1, gradient_steps=1,
+                target_update=10, loss="mse", epsilon=1.0)
+    assert_allclose(t.q(0), [1.0, 1.0], atol=0.15)
+
+
+# -------------------------------------------------------------------------------------------
+# SAC: the actor climbs Q
+# -------------------------------------------------------------------------------------------
+def test_sac_actor_increases_q():
+    # reward -(a - 0.5)^2 in one step: Q(x, a) is that reward, and the actor minimising
+    # alpha log pi - Q moves its mean to 0.5 (0.45-0.55 over seeds 0-4 at alpha = 0.01). An
+    # actor minimising Q instead goes to the far end, a = -1 (Q = -2.25).
+    t = ac.sac(Target(), n_steps=500, rng=_rng(0), hidden=32, batch_size=64,
+               learning_starts=100, alpha=0.01, lr=3e-3)
+    a = float(t.act(np.zeros(1, dtype=np.float32))[0])
+    assert_allclose(a, 0.5, atol=0.15, err_msg="SAC's greedy action should maximise Q")
+    x = torch.zeros(1, 2)
+    with torch.no_grad():
+        q = [float(c(x)[0, 0]) for c in t.critic]
+    assert_allclose(q, [-0.25, -0.25], atol=0.15)   # Q(x, 0) = -(0 - 0.5)^2
+
+
+def test_sac_rejects_a_negative_temperature():
+    with pytest.raises(ValueError, match="alpha"):
+        ac.sac(Target(), n_steps=10, rng=_rng(0), alpha=-0.1)
+
+
+# -------------------------------------------------------------------------------------------
+# AlphaZero: self-play records the tau = 1 visit distribution
+# -------------------------------------------------------------------------------------------
+def _entropy(p):
+    p = np.asarray(p, dtype=float)
+    return -np.sum(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0), axis=-1)
+
+
+def test_self_play_records_tau_one_visit_distributions():
+    game = games.TicTacToe()
+    evaluate = az.uniform_evaluator(game)
+    data = az.self_play(game, evaluate, n_games=3, n_simulations=30, rng=_rng(0),
+                        dirichlet_alpha=None, temperature_moves=9)
+    # without root noise the search is a function of the state: search each recorded state
+    # again and compare with the tau = 1 distribution N / sum N
+    for s, pi in zip(data.states[:12], data.pi[:12], strict=True):
+        N, _ = az.mcts_search(game, (int(s[0]), int(s[1])), n_simulations=30,
+                              evaluate=evaluate)
+        assert_allclose(pi, N / N.sum(), atol=1e-12)
+        assert_allclose(_entropy(pi), _entropy(N / N.sum()), atol=1e-12)
+    # 30 simulations over 9 uniform moves at the root: high entropy, far from a greedy target
+    assert _entropy(data.pi[0]) > 1.5
+
+
+def test_train_fits_the_self_play_targets():
+    # one iteration, many steps on its positions: the network's policy at the empty board
+    # goes to the mean of its (augmented) tau = 1 targets there
+    game = games.TicTacToe()
+    t = az.train(game, rng=_rng(0), n_iterations=1, games_per_iteration=16, n_simulations=16,
+                 hidden=32, lr=1e-2, c=0.0, steps_per_iteration=300, batch_size=64)
+    p = t.policy(game.initial())
+    # the empty board's targets are symmetrised by augmentation: corners alike, edges alike
+    corners, edges = p[[0, 2, 6, 8]], p[[1, 3, 5, 7]]
+    assert_allclose(corners, corners.mean(), atol=0.03)
+    assert_allclose(edges, edges.mean(), atol=0.03)
+    assert _entropy(p) > 1.5
+    assert t.history["games"][-1] == 16 and t.history["positions"][-1] > 16 * 5
+
+
+def test_train_rejects_zero_games():
+    with pytest.raises(ValueError, match="games_per_iteration"):
+        az.train("tictactoe", rng=_rng(0), n_iterations=1, games_per_iteration=0)
+
+
+# -------------------------------------------------------------------------------------------
+# fa: control and batch methods
+# -------------------------------------------------------------------------------------------
+class Line(gym.Env):
+    """A one-step task on [0, 1]: action 0 pays 1 left of 0.5, action 1 pays 1 right of it."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float64)
+        self.action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = float(self.np_random.random())
+        return np.array([self.x]), {}
+
+    def step(self, action):
+        good = int(self.x >= 0.5)
+        return np.array([self.x]), float(int(action) == good), True, False, {}
+
+
+def test_semi_gradient_sarsa_learns_the_one_step_values():
+    tiles = fa.TileCoder([0.0], [1.0], 4, 4)
+    out = fa.semi_gradient_sarsa(Line(), tiles, n_episodes=2000, alpha=0.1 / 4, rng=_rng(0),
+                                 epsilon=1.0)
+    xs = np.array([0.1, 0.3, 0.7, 0.9])
+    q = np.stack([out.w[:, tiles.active(x)].sum(axis=1) for x in xs])
+    assert_allclose(q, [[1, 0], [1, 0], [0, 1], [0, 1]], atol=0.15)
+
+
+def test_hashed_tile_coding_applies_a_repeated_index_twice():
+    # hash_size = 1: every tiling's tile is feature 0, so x(s) = (n_tilings,) and
+    # q = n_tilings w; the semi-gradient step is w += alpha (r - q) x = alpha n_tilings r
+    tiles = fa.TileCoder([0.0], [1.0], 4, 4, hash_size=1)
+    assert_array_equal(tiles(np.array([0.3])), [4.0])
+    out = fa.semi_gradient_sarsa(Bandit(means=(1.0, 1.0)), tiles, n_episodes=1, alpha=0.1,
+                                 rng=_rng(0), epsilon=0.0)
+    assert_allclose(out.w.sum(), 0.1 * 4 * 1.0)
+
+
+def test_approximate_q_iteration_stops_at_terminal_transitions():
+    # one state, one action: reward 1 then terminal (the next state is the same state):
+    # Q = 1, not 1 / (1 - gamma)
+    batch = fa.Transitions(s=np.array([0]), a=np.array([0]), r=np.array([1.0]),
+                           s2=np.array([0]), terminated=np.array([True]))
+    out = fa.approximate_q_iteration(batch, np.eye(1), n_actions=1, gamma=0.9, n_iter=20)
+    assert_allclose(out.theta, [[1.0]])
+    fq = fa.fitted_q_iteration(batch, n_actions=1, gamma=0.9, n_iter=5, rng=_rng(0),
+                               n_estimators=3)
+    assert_allclose(fq.predict(np.array([0.0])), [[1.0]])
