@@ -9,7 +9,8 @@ agents. The pieces, each a small unit that the tests and the exercises check on 
 * :func:`actor_critic_loss` -- :math:`-\hat A \log\pi + c\,(G - V)^2 - \beta H` with the
   advantage detached (no gradient from the actor's term into the critic);
 * :func:`ppo_clip_loss`, :func:`value_loss` -- PPO's clipped surrogate and the (optionally
-  clipped) value loss (Schulman et al., 2017);
+  clipped) value loss (Schulman et al., 2017; ``value_loss`` is :func:`rl101._deep.value_loss`,
+  the one critic loss of the deep modules, also ``pg.value_loss``);
 * :func:`sac_targets` -- the soft Bellman target :math:`r + \gamma(1-d)(\min_i Q_i - \alpha
   \log\pi)` (Haarnoja et al., 2018);
 * learners returning :class:`Trained`: :func:`one_step_actor_critic` (Sutton & Barto, section
@@ -55,8 +56,11 @@ import torch
 from torch import nn
 
 from rl101 import _checks
+from rl101._deep import sample_categorical, value_loss
 from rl101.dqn import (
     HISTORY_DTYPE,
+    check_env,
+    check_non_negative_int,
     evaluate,
     observation_encoder,
     polyak_update,
@@ -262,25 +266,6 @@ def ppo_clip_loss(log_prob: torch.Tensor, old_log_prob, advantage, *,
     return -torch.min(unclipped, clipped).mean()
 
 
-def value_loss(value: torch.Tensor, target, old_value=None, *,
-               clip: float | None = None) -> torch.Tensor:
-    r"""The critic's loss :math:`\frac1B\sum_j (G_j - V_w(x_j))^2`, or with **value
-    clipping** (PPO's implementation detail; Huang et al., 2022, detail 9):
-
-    .. math:: \frac1B\sum_j \max\bigl((G_j - V_j)^2,\ (G_j - V^\text{old}_j -
-              \mathrm{clip}(V_j - V^\text{old}_j, -\epsilon, \epsilon))^2\bigr)
-
-    ``clip=None``: no clipping (``old_value`` unused). Shapes: (B,) each -> scalar.
-    """
-    target = _t(target, value).detach()
-    err = (target - value).pow(2)
-    if clip is None:
-        return err.mean()
-    old = _t(old_value, value).detach()
-    v_clipped = old + torch.clamp(value - old, -float(clip), float(clip))
-    return torch.max(err, (target - v_clipped).pow(2)).mean()
-
-
 def sac_targets(reward, next_q1, next_q2, next_log_prob, terminated, *, gamma: float,
                 alpha: float) -> torch.Tensor:
     r"""SAC's soft Bellman targets (Haarnoja et al., 2018; clipped double Q of Fujimoto et
@@ -351,13 +336,6 @@ def _categorical(logits: torch.Tensor, action: torch.Tensor):
     logp = logp_all.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
     entropy = -(logp_all.exp() * logp_all).sum(-1)
     return logp, entropy
-
-
-def _sample_categorical(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
-    """One action per row of logits (N, A), by inverting the CDF with ``rng``."""
-    p = torch.softmax(logits, dim=-1).double().numpy()
-    u = rng.random(p.shape[0])[:, None]
-    return np.minimum((np.cumsum(p, axis=1) < u).sum(axis=1), p.shape[1] - 1)
 
 
 class SquashedGaussianActor(nn.Module):
@@ -448,13 +426,7 @@ class Trained(NamedTuple):
 
 
 def _check_env(env, who, discrete=True):
-    if not isinstance(env, gym.Env):
-        raise ValueError(f"{who} needs a gymnasium.Env; got {type(env).__name__}")
-    space = env.action_space
-    if discrete and not isinstance(space, gym.spaces.Discrete):
-        raise ValueError(f"{who} needs a Discrete action space; got {space}")
-    if not discrete and not isinstance(space, gym.spaces.Box):
-        raise ValueError(f"{who} needs a Box (continuous) action space; got {space}")
+    check_env(env, who, discrete=discrete)
 
 
 def _progress(it, progress, desc):
@@ -472,9 +444,13 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
                      max_steps):
     rng = _checks.check_rng(rng, who)
     _check_env(env, who)
-    n_episodes = _checks.check_positive_int(n_episodes, "n_episodes")
-    gamma = _checks.check_unit(gamma, "gamma")
-    K = _checks.check_positive_int(episodes_per_update, "episodes_per_update")
+    n_episodes = _checks.check_positive_int(n_episodes, "n_episodes", who)
+    gamma = _checks.check_unit(gamma, "gamma", who)
+    K = _checks.check_positive_int(episodes_per_update, "episodes_per_update", who)
+    critic_epochs = _checks.check_positive_int(critic_epochs, "critic_epochs", who)
+    max_steps = _checks.check_positive_int(max_steps, "max_steps", who)
+    _checks.check_positive(lr_actor, "lr_actor", who)
+    _checks.check_positive(lr_critic, "lr_critic", who)
     encode, obs_dim = observation_encoder(env.observation_space)
     n_actions = int(env.action_space.n)
     with torch_threads(threads):
@@ -488,14 +464,15 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
         for _ in _progress(range(n_episodes), False, who):
             xs, acts, rews, nxs, terms = [], [], [], [], []
-            x, I, ret, term, trunc = encode(obs), 1.0, 0.0, False, False
-            for _t_ in range(max_steps):
+            x, I, ret, term, trunc, length = encode(obs), 1.0, 0.0, False, False, 0
+            for _ in range(max_steps):
                 xt = torch.from_numpy(x)
                 with torch.no_grad():
-                    a = int(_sample_categorical(actor(xt[None]), rng)[0])
+                    a = int(sample_categorical(actor(xt[None]), rng)[0])
                 obs, r, term, trunc, _ = env.step(a)
                 x2 = encode(obs)
                 step += 1
+                length += 1
                 ret += float(r)
                 if bootstrap:
                     # S&B 13.5: delta = r + gamma V(x') - V(x); w += a_w delta grad V;
@@ -520,7 +497,7 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
                 x = x2
                 if term or trunc:
                     break
-            history.append((ret, _t_ + 1, bool(term), step))
+            history.append((ret, length, bool(term), step))
             obs, _ = env.reset()
             if not bootstrap:
                 batch.append((np.array(xs), np.array(acts), np.array(rews), np.array(nxs),
@@ -675,17 +652,18 @@ def _on_policy(algo, env, *, n_steps, rng, n_envs, rollout, gamma, lam, lr, anne
     who = algo
     rng = _checks.check_rng(rng, who)
     _check_env(env, who)
-    n_steps = _checks.check_positive_int(n_steps, "n_steps")
-    N = _checks.check_positive_int(n_envs, "n_envs")
-    T = _checks.check_positive_int(rollout, "rollout")
-    gamma = _checks.check_unit(gamma, "gamma")
-    lam = _checks.check_unit(lam, "lam")
-    _checks.check_positive(lr, "lr")
-    n_epochs = _checks.check_positive_int(n_epochs, "n_epochs")
+    n_steps = _checks.check_positive_int(n_steps, "n_steps", who)
+    N = _checks.check_positive_int(n_envs, "n_envs", who)
+    T = _checks.check_positive_int(rollout, "rollout", who)
+    gamma = _checks.check_unit(gamma, "gamma", who)
+    lam = _checks.check_unit(lam, "lam", who)
+    _checks.check_positive(lr, "lr", who)
+    n_epochs = _checks.check_positive_int(n_epochs, "n_epochs", who)
+    _checks.check_positive_int(callback_every, "callback_every", who)
     B = T * N
-    mb = B if batch_size is None else min(_checks.check_positive_int(batch_size, "batch_size"), B)
-    if callback is not None and not callable(callback):
-        raise ValueError(f"callback must be callable; got {callback!r}")
+    mb = B if batch_size is None else min(_checks.check_positive_int(batch_size, "batch_size",
+                                                                     who), B)
+    _checks.check_callable(callback, "callback", who)
     encode, obs_dim = observation_encoder(env.observation_space)
     n_actions = int(env.action_space.n)
     n_updates = max(1, n_steps // B)
@@ -725,7 +703,7 @@ def _on_policy(algo, env, *, n_steps, rng, n_envs, rollout, gamma, lam, lr, anne
                 with torch.no_grad():
                     logits = actor(x)
                     v = critic(x)[:, 0]
-                a = _sample_categorical(logits, rng)
+                a = sample_categorical(logits, rng)
                 logp, _ = _categorical(logits, torch.from_numpy(a))
                 obs_buf[t] = envs.obs
                 step += N
@@ -992,13 +970,23 @@ def sac(
     """
     rng = _checks.check_rng(rng, "sac")
     _check_env(env, "sac", discrete=False)
-    n_steps = _checks.check_positive_int(n_steps, "n_steps")
-    gamma = _checks.check_unit(gamma, "gamma")
-    tau = _checks.check_unit(tau, "tau")
-    _checks.check_positive(lr, "lr")
+    n_steps = _checks.check_positive_int(n_steps, "n_steps", "sac")
+    gamma = _checks.check_unit(gamma, "gamma", "sac")
+    tau = _checks.check_unit(tau, "tau", "sac")
+    _checks.check_positive(lr, "lr", "sac")
     for name, v in (("batch_size", batch_size), ("buffer_size", buffer_size),
                     ("gradient_steps", gradient_steps), ("callback_every", callback_every)):
-        _checks.check_positive_int(v, name)
+        _checks.check_positive_int(v, name, "sac")
+    check_non_negative_int(learning_starts, "learning_starts", "sac")
+    if alpha is not None:
+        # a temperature is >= 0: a negative one would reward the actor for *low* entropy
+        alpha = _checks.check_number(alpha, "alpha", "sac")
+        if alpha < 0:
+            raise ValueError(f"sac: the temperature alpha must be >= 0 (or None: learned); "
+                             f"got {alpha}")
+    if target_entropy is not None:
+        target_entropy = _checks.check_number(target_entropy, "target_entropy", "sac")
+    _checks.check_callable(callback, "callback", "sac")
     encode, obs_dim = observation_encoder(env.observation_space)
     space = env.action_space
     act_dim = int(np.prod(space.shape))

@@ -638,7 +638,7 @@ class Trained(NamedTuple):
         N, _ = mcts_search(self.game, state, n_simulations=n_simulations,
                            evaluate=network_evaluator(self.net, self.game),
                            c_puct=self.info["c_puct"] if c_puct is None else c_puct)
-        return int(np.argmax(N))
+        return _most_visited(self.game, state, N)
 
 
 def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
@@ -666,11 +666,27 @@ def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
     network's weights from a ``torch.Generator`` seeded from it). ``threads``: torch's threads
     while training (restored after; ``None``: unchanged). Returns :class:`Trained`.
     """
+    from rl101 import _checks
     from rl101.dqn import torch_threads
 
+    _checks.check_rng(rng, "train")
+    for name in ("n_iterations", "games_per_iteration", "n_simulations", "hidden",
+                 "batch_size", "buffer_size"):
+        _checks.check_positive_int(locals()[name], name, "train")
+    if steps_per_iteration is not None:
+        _checks.check_positive_int(steps_per_iteration, "steps_per_iteration", "train")
+    if temperature_moves is not None:
+        _check_count(temperature_moves, "temperature_moves", zero=True)
+    _checks.check_positive(lr, "lr", "train")
+    _checks.check_positive(c_puct, "c_puct", "train")
+    if _checks.check_number(c, "c", "train") < 0:
+        raise ValueError(f"train: the L2 weight c must be >= 0; got {c}")
+    _checks.check_positive(dirichlet_alpha, "dirichlet_alpha", "train")
+    _checks.check_unit(dirichlet_epsilon, "dirichlet_epsilon", "train")
+
     with torch_threads(threads):
-        return _train(**{k: v for k, v in locals().items() if k not in ("torch_threads",
-                                                                         "threads")})
+        return _train(**{k: v for k, v in locals().items()
+                         if k not in ("torch_threads", "threads", "_checks", "name")})
 
 
 def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puct,
@@ -757,21 +773,43 @@ def policy_player(trained: Trained) -> Callable:
     return lambda game, state, rng: trained.act(state)
 
 
-def mcts_player(evaluate: Callable | Trained, n_simulations: int, c_puct: float = 1.5,
-                game: _games.Game | None = None) -> Callable:
-    """A player that plays the most visited move of a :class:`BatchMCTS` search (no noise;
-    deterministic for a deterministic evaluator). ``evaluate``: an evaluator or a
-    :class:`Trained` (its network)."""
-    if isinstance(evaluate, Trained):
-        game = evaluate.game
-        evaluate = network_evaluator(evaluate.net, evaluate.game)
+def _most_visited(game: _games.Game, state, N) -> int:
+    """The legal move with the most visits (lowest index among ties): never an occupied
+    cell, even where no legal move was visited."""
+    legal = np.asarray(game.legal_mask(state), dtype=bool)
+    return int(np.argmax(np.where(legal, N, -1.0)))
 
-    def player(g, state, rng):
-        N, _ = mcts_search(g, state, n_simulations=n_simulations, evaluate=evaluate,
+
+def mcts_player(evaluate: Callable | Trained, n_simulations: int,
+                c_puct: float = 1.5) -> Callable:
+    """A player that plays the most visited legal move of a :class:`BatchMCTS` search (no
+    noise; deterministic for a deterministic evaluator). ``evaluate``: an evaluator or a
+    :class:`Trained` (its network). With ``n_simulations = 0`` the search is the prior
+    alone: its legal move of highest prior."""
+    if isinstance(evaluate, Trained):
+        evaluate = network_evaluator(evaluate.net, evaluate.game)
+    n_simulations = _check_count(n_simulations, "n_simulations", zero=True)
+
+    def player(game, state, rng):
+        if n_simulations == 0:
+            p, _ = evaluate(np.array([state], dtype=np.int64))
+            return _most_visited(game, state, np.asarray(p[0], dtype=float))
+        N, _ = mcts_search(game, state, n_simulations=n_simulations, evaluate=evaluate,
                            c_puct=c_puct)
-        return int(np.argmax(N))
+        return _most_visited(game, state, N)
 
     return player
+
+
+def _check_count(n, name: str, *, zero: bool = False) -> int:
+    """An integer (TypeError) at least 1, or at least 0 when ``zero`` (ValueError)."""
+    from rl101 import _checks
+
+    if not _checks.is_int(n):
+        raise TypeError(f"{name} must be an integer; got {n!r}")
+    if n < (0 if zero else 1):
+        raise ValueError(f"{name} must be {'>= 0' if zero else 'a positive integer'}; got {n!r}")
+    return int(n)
 
 
 def versus_perfect(player: Callable, game: _games.Game | None = None,

@@ -66,6 +66,7 @@ __all__ = [
     "observation_encoder",
     "polyak_update",
     "q_values",
+    "regression_loss",
     "torch_generator",
     "torch_threads",
 ]
@@ -105,6 +106,32 @@ def torch_generator(rng: np.random.Generator) -> torch.Generator:
     g = torch.Generator()
     g.manual_seed(int(rng.integers(2**63)))
     return g
+
+
+def check_env(env, who: str, *, discrete: bool) -> None:
+    """The deep learners' one environment check (the error rule of :mod:`rl101._checks`):
+    not a ``gymnasium.Env``, or an action space of the wrong kind (``Discrete`` when
+    ``discrete``, else ``Box``), is a ``TypeError``."""
+    if not isinstance(env, gym.Env):
+        raise TypeError(f"{who} needs a gymnasium.Env; got {type(env).__name__}")
+    space = env.action_space
+    kind = gym.spaces.Discrete if discrete else gym.spaces.Box
+    if not isinstance(space, kind):
+        raise TypeError(f"{who} needs a {'Discrete' if discrete else 'Box (continuous)'} "
+                        f"action space; got {space}")
+    if discrete and int(space.start) != 0:
+        raise ValueError(f"{who} needs a Discrete action space that starts at 0; got {space}")
+
+
+def check_non_negative_int(n, name: str, who: str | None = None) -> int:
+    """A count that may be 0 (``learning_starts``): an integer (TypeError) >= 0 (ValueError)."""
+    if not _checks.is_int(n):
+        raise TypeError(f"{who + ': ' if who else ''}{name} must be a non-negative integer; "
+                        f"got {n!r}")
+    if n < 0:
+        raise ValueError(f"{who + ': ' if who else ''}{name} must be a non-negative integer; "
+                         f"got {n!r}")
+    return int(n)
 
 
 # -------------------------------------------------------------------------------------------
@@ -405,9 +432,17 @@ def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch, gamma: float, *,
     """
     loss = _checks.check_kind(loss, _LOSSES, "loss")
     q_taken, y = q_and_targets(q_net, target_net, batch, gamma, double=double)
-    u = y - q_taken
-    per_sample = u.pow(2) if loss == "mse" else torch.nn.functional.smooth_l1_loss(
-        q_taken, y, reduction="none")
+    return regression_loss(q_taken, y, loss=loss, weight=weight)
+
+
+def regression_loss(q_taken: torch.Tensor, y: torch.Tensor, *, loss: str = "huber",
+                    weight=None) -> torch.Tensor:
+    r"""The second half of :func:`dqn_loss`, given the predictions and the targets:
+    :math:`\frac{1}{B} \sum_j w_j\, \ell(y_j - Q_j)`, ``q_taken`` and ``y`` (B,) -> scalar.
+    :func:`dqn` calls it with prioritized replay's importance weights ``weight`` (B,)."""
+    loss = _checks.check_kind(loss, _LOSSES, "loss")
+    per_sample = (y - q_taken).pow(2) if loss == "mse" else \
+        torch.nn.functional.smooth_l1_loss(q_taken, y, reduction="none")
     if weight is not None:
         per_sample = per_sample * torch.as_tensor(np.asarray(weight), dtype=per_sample.dtype)
     return per_sample.mean()
@@ -447,11 +482,13 @@ class OneHot(gym.ObservationWrapper):
             raise ValueError(f"OneHot needs a Discrete observation space; got "
                              f"{env.observation_space}")
         self.n = int(env.observation_space.n)
+        self.start = int(env.observation_space.start)
         self.observation_space = gym.spaces.Box(0.0, 1.0, (self.n,), dtype=np.float32)
 
     def observation(self, observation) -> np.ndarray:
+        """``e_{s - start}``: a ``Discrete(n, start=k)`` space's first state is slot 0."""
         x = np.zeros(self.n, dtype=np.float32)
-        x[int(observation)] = 1.0
+        x[int(observation) - self.start] = 1.0
         return x
 
 
@@ -469,7 +506,7 @@ def observation_encoder(space) -> tuple[Callable[[Any], np.ndarray], int]:
     if isinstance(space, gym.spaces.Box):
         dim = int(np.prod(space.shape))
         return (lambda obs: np.asarray(obs, dtype=np.float32).reshape(dim)), dim
-    raise ValueError(f"dqn needs a Box or Discrete observation space; got {space}")
+    raise TypeError(f"the deep learners need a Box or Discrete observation space; got {space}")
 
 
 # -------------------------------------------------------------------------------------------
@@ -652,8 +689,11 @@ def dqn(
 
     Raises
     ------
+    TypeError
+        ``env`` not a gymnasium.Env, non-discrete actions, ``rng`` not a Generator, a count
+        that is not an integer, a callback that is not callable.
     ValueError
-        Non-discrete actions, hyper-parameters out of range, ``rng`` not a Generator.
+        Hyper-parameters out of range.
 
     References
     ----------
@@ -663,30 +703,27 @@ def dqn(
     """
     # -- checks ------------------------------------------------------------------------------
     rng = _checks.check_rng(rng, "dqn")
-    if not isinstance(env, gym.Env):
-        raise ValueError(f"dqn needs a gymnasium.Env; got {type(env).__name__}")
-    if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise ValueError(f"dqn needs a Discrete action space; got {env.action_space}")
-    n_steps = _checks.check_positive_int(n_steps, "n_steps")
-    gamma = _checks.check_unit(gamma, "gamma")
+    check_env(env, "dqn", discrete=True)
+    n_steps = _checks.check_positive_int(n_steps, "n_steps", "dqn")
+    gamma = _checks.check_unit(gamma, "gamma", "dqn")
     for name, v in (("batch_size", batch_size), ("buffer_size", buffer_size),
                     ("train_freq", train_freq), ("gradient_steps", gradient_steps),
                     ("target_update", target_update), ("callback_every", callback_every)):
-        _checks.check_positive_int(v, name)
-    if isinstance(learning_starts, bool) or int(learning_starts) < 0:
-        raise ValueError(f"learning_starts must be a non-negative integer; got {learning_starts}")
-    tau = _checks.check_unit(tau, "tau")
-    if not lr > 0:
-        raise ValueError(f"lr must be positive; got {lr}")
-    loss = _checks.check_kind(loss, _LOSSES, "loss")
+        _checks.check_positive_int(v, name, "dqn")
+    check_non_negative_int(learning_starts, "learning_starts", "dqn")
+    tau = _checks.check_unit(tau, "tau", "dqn")
+    _checks.check_positive(lr, "lr", "dqn")
+    loss = _checks.check_kind(loss, _LOSSES, "loss", "dqn")
     if epsilon is None:
-        epsilon = LinearDecay(1.0, final_epsilon,
-                              max(1.0, exploration_fraction * n_steps) / (1.0 - final_epsilon),
-                              per="step")
+        final = _checks.check_unit(final_epsilon, "final_epsilon", "dqn")
+        fraction = _checks.check_unit(exploration_fraction, "exploration_fraction", "dqn")
+        # from 1 down to final_epsilon over fraction * n_steps steps (at least one step);
+        # final_epsilon = 1 is a constant 1 (a decay of zero length)
+        epsilon = 1.0 if final == 1.0 else LinearDecay(
+            1.0, final, max(1.0, fraction * n_steps) / (1.0 - final), per="step")
     eps_s = as_schedule(epsilon, name="epsilon", low=0.0, high=1.0)
     beta_s = as_schedule(priority_beta, name="priority_beta", low=0.0, high=1.0)
-    if callback is not None and not callable(callback):
-        raise ValueError(f"callback must be callable; got {callback!r}")
+    _checks.check_callable(callback, "callback", "dqn")
     n_actions = int(env.action_space.n)
     encode, obs_dim = observation_encoder(env.observation_space)
 
@@ -745,16 +782,12 @@ def dqn(
                         batch = memory.sample(batch_size, rng, beta=beta_s(step))
                     else:
                         batch = memory.sample(batch_size, rng)
+                    # the loss of dqn_loss, in two halves: the TD errors feed the priorities
                     q_taken, y = q_and_targets(q_net, target_net, batch, gamma, double=double)
-                    if loss == "mse":
-                        per_sample = (y - q_taken).pow(2)
-                    else:
-                        per_sample = torch.nn.functional.smooth_l1_loss(q_taken, y,
-                                                                        reduction="none")
+                    value = regression_loss(q_taken, y, loss=loss,
+                                            weight=batch.weight if prioritized else None)
                     if prioritized:
-                        per_sample = per_sample * torch.from_numpy(batch.weight)
                         memory.update_priorities(batch.index, (y - q_taken).detach().numpy())
-                    value = per_sample.mean()
                     optimizer.zero_grad()
                     value.backward()
                     if max_grad_norm is not None:

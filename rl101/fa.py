@@ -76,16 +76,6 @@ __all__ = [
 # -------------------------------------------------------------------------------------------
 # argument checks (the shared ones live in rl101._checks)
 # -------------------------------------------------------------------------------------------
-def _check_positive(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number; got {value!r}") from None
-    if isinstance(value, bool) or not v > 0 or not np.isfinite(v):
-        raise ValueError(f"{name} must be a positive finite number; got {value!r}")
-    return v
-
-
 def _check_step(alpha, name: str = "alpha") -> float:
     """A step size: a number >= 0 (semi-gradient step sizes may exceed 1 per feature)."""
     if isinstance(alpha, bool):
@@ -282,10 +272,16 @@ class TileCoder:
         return (key % np.uint64(self.hash_size)).astype(np.int64)
 
     def __call__(self, s) -> np.ndarray:
+        r"""The features ``(..., n_features)``: :math:`x_i(s)` counts the tilings whose active
+        tile is feature ``i`` (0 or 1 without hashing; a hash collision makes it 2 or more,
+        so that :math:`\mathbf{w}^\top \mathbf{x}(s)` is the sum of ``w`` over
+        :meth:`active`)."""
         idx = self.active(s)
         x = np.zeros((*idx.shape[:-1], self.n_features))
-        np.put_along_axis(x, idx, 1.0, axis=-1)
-        return x
+        flat = x.reshape(-1, self.n_features)
+        rows = np.repeat(np.arange(flat.shape[0]), self.n_tilings)
+        np.add.at(flat, (rows, idx.reshape(-1)), 1.0)
+        return flat.reshape(x.shape)
 
 
 def _feature_matrix(features, states) -> np.ndarray:
@@ -1007,12 +1003,14 @@ def semi_gradient_sarsa(env, tiles: TileCoder, *, n_episodes: int, alpha: float,
             ret += float(r)
             n += 1
             q = w[a, idx].sum()
+            # the semi-gradient of q = sum_i w[a, idx_i] is x(s): a tile index repeated by a
+            # hash collision counts twice, hence np.add.at (w[a, idx] += ... adds it once)
             if terminated:
-                w[a, idx] += alpha * (r - q)
+                np.add.at(w[a], idx, alpha * (r - q))
                 break
             idx2 = tiles.active(obs2)
             a2 = choose(idx2)
-            w[a, idx] += alpha * (r + gamma * w[a2, idx2].sum() - q)
+            np.add.at(w[a], idx, alpha * (r + gamma * w[a2, idx2].sum() - q))
             if truncated:
                 break
             idx, a = idx2, a2

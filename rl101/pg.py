@@ -13,7 +13,9 @@ pieces, each a small unit that the tests and the exercises check on its own:
 * :func:`returns_to_go`, :func:`episode_gradient`, :func:`reinforce_update` -- REINFORCE on
   one episode (Williams, 1992), with :math:`\gamma^t` and returns-to-go, pure numpy;
 * :func:`reinforce_loss`, :func:`value_loss`, :func:`entropy` -- the same in torch, as a loss
-  to minimise, with a detached baseline and an entropy bonus :math:`-\beta H`;
+  to minimise, with a detached baseline and an entropy bonus :math:`-\beta H`
+  (``value_loss``, the mean squared error of the learned baseline, is the critic loss of
+  :mod:`rl101.ac` too: :func:`rl101._deep.value_loss`);
 * :func:`expected_return`, :func:`exact_gradient` -- :math:`J(\theta)` and
   :math:`\nabla J(\theta)` of a finite MDP by chapter 2's linear solve (the policy-gradient
   theorem made exact);
@@ -52,7 +54,15 @@ import numpy as np
 import torch
 
 from rl101 import _checks
-from rl101.dqn import HISTORY_DTYPE, QNetwork, observation_encoder, torch_generator, torch_threads
+from rl101._deep import sample_categorical, value_loss
+from rl101.dqn import (
+    HISTORY_DTYPE,
+    QNetwork,
+    check_env,
+    observation_encoder,
+    torch_generator,
+    torch_threads,
+)
 
 __all__ = [
     "HISTORY_DTYPE",
@@ -508,14 +518,6 @@ def reinforce_loss(logits: torch.Tensor, actions: torch.Tensor, returns: torch.T
     return loss.mean()
 
 
-def value_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
-    r"""The learned baseline's regression loss :math:`\frac{1}{2T} \sum_t (\zeta_t -
-    \hat v(x_t; w))^2` (the return is a target: no gradient flows into it). ``values`` and
-    ``returns`` (T,) -> scalar."""
-    target = torch.as_tensor(returns, dtype=values.dtype).detach()
-    return 0.5 * (target - values).pow(2).mean()
-
-
 # -------------------------------------------------------------------------------------------
 # REINFORCE with an MLP policy (and a learned baseline)
 # -------------------------------------------------------------------------------------------
@@ -618,9 +620,8 @@ def reinforce(
     Trained
     """
     rng = _checks.check_rng(rng, "reinforce")
-    if not isinstance(env, gym.Env):
-        raise TypeError(f"reinforce needs a gymnasium.Env; got {type(env).__name__}")
-    n_actions = _checks.check_discrete_space(env.action_space, "action", "reinforce")
+    check_env(env, "reinforce", discrete=True)
+    n_actions = int(env.action_space.n)
     n_episodes = _checks.check_positive_int(n_episodes, "n_episodes", "reinforce")
     gamma = _checks.check_gamma(gamma, "reinforce")
     lr = _checks.check_positive(lr, "lr", "reinforce")
@@ -628,7 +629,8 @@ def reinforce(
     beta = _checks.check_number(beta, "beta", "reinforce")
     if beta < 0:
         raise ValueError(f"reinforce: beta must be non-negative; got {beta}")
-    budget = None if max_steps is None else _checks.check_positive_int(max_steps, "max_steps")
+    budget = None if max_steps is None else _checks.check_positive_int(max_steps, "max_steps",
+                                                                        "reinforce")
     _checks.check_callable(callback, "callback", "reinforce")
     encode, obs_dim = observation_encoder(env.observation_space)
 
@@ -662,9 +664,7 @@ def reinforce(
             while not (terminated or truncated):
                 x = encode(obs)
                 with torch.no_grad():
-                    p = softmax(policy_net(torch.from_numpy(x)).double().numpy())
-                a = int(min(np.searchsorted(np.cumsum(p), rng.random(), side="right"),
-                            n_actions - 1))
+                    a = int(sample_categorical(policy_net(torch.from_numpy(x)[None]), rng)[0])
                 obs, r, terminated, truncated, _ = env.step(a)
                 xs.append(x)
                 acts.append(a)

@@ -93,10 +93,10 @@ def artifacts() -> Path:
 
 @pytest.fixture(scope="session")
 def postgres():
-    """A throw-away PostgreSQL server on 127.0.0.1 (tests/pg.py); ``.create_database(name)``
+    """A throw-away PostgreSQL server on 127.0.0.1 (tests/pgserver.py); ``.create_database(name)``
     gives a fresh database's SQLAlchemy URL. Skips without the binaries, except under CI
     (``CI=true``), where .ci/run installs them and a missing server is a failure."""
-    from pg import pg_bindir, postgres_server
+    from pgserver import pg_bindir, postgres_server
 
     if pg_bindir() is None:
         msg = "PostgreSQL is not installed (apt-get install postgresql; .ci/run does)"

@@ -278,7 +278,7 @@ def test_ppo_learns_a_little_on_cartpole_and_is_reproducible():
 
 
 def test_ppo_rejects_continuous_actions_and_bad_rng():
-    with pytest.raises(ValueError, match="Discrete"):
+    with pytest.raises(TypeError, match="Discrete"):
         ac.ppo(gym.make("Pendulum-v1"), n_steps=10, rng=np.random.default_rng(0))
     with pytest.raises(TypeError):
         ac.ppo(gym.make("CartPole-v1"), n_steps=10, rng=0)

@@ -339,7 +339,7 @@ def test_double_and_prioritized_variants_run_and_callback_stops():
 
 
 def test_dqn_rejects_bad_input():
-    with pytest.raises(ValueError, match="Discrete action"):
+    with pytest.raises(TypeError, match="Discrete action"):
         dqn.dqn(gym.make("Pendulum-v1"), n_steps=10, rng=np.random.default_rng(0))
     with pytest.raises(TypeError, match="rng"):
         dqn.dqn(_Constant(False), n_steps=10, rng=0)

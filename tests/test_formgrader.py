@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 from conftest import make_workspace
-from pg import free_port
+from pgserver import free_port
 from test_cluster import ASSIGNMENT, _populate
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("cluster")]

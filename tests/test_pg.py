@@ -14,7 +14,7 @@ import torch
 from numpy.testing import assert_allclose
 
 import rl101.envs  # noqa: F401  (registers rl101/ShortCorridor-v0)
-from rl101 import dp, pg
+from rl101 import ac, dp, pg
 from rl101.envs import corridor
 from rl101.mdp import MDP, random_mdp
 
@@ -144,9 +144,10 @@ def test_value_loss_target_gets_no_gradient():
     G = torch.tensor([1.0, 3.0], requires_grad=True)
     loss = pg.value_loss(v, G)
     loss.backward()
-    assert_allclose(loss.item(), 0.5 * (1 + 4) / 2)
-    assert_allclose(v.grad.numpy(), [-0.5, -1.0])
+    assert_allclose(loss.item(), (1 + 4) / 2)              # the mean squared error
+    assert_allclose(v.grad.numpy(), [-1.0, -2.0])           # -2 (G - v) / T
     assert G.grad is None
+    assert pg.value_loss is ac.value_loss                   # one critic loss, one scale
 
 
 # -------------------------------------------------------------------------------------------

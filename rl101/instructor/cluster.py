@@ -183,7 +183,7 @@ def _load_config(course: Path, cell_timeout: int | None):
     return cfg
 
 
-def _run(app_cls, cfg, course: Path, assignment: str, student: str = "*", **traits) -> dict:
+def _run(app_cls, cfg, assignment: str, student: str = "*", **traits) -> dict:
     from nbgrader.coursedir import CourseDirectory
     from nbgrader.utils import capture_log
 
@@ -245,7 +245,7 @@ def _prepare(course: Path, common: dict) -> tuple[object, bool]:
     if fresh:
         from nbgrader.converters import GenerateAssignment
 
-        res = _run(GenerateAssignment, cfg, course, common["assignment"], force=True)
+        res = _run(GenerateAssignment, cfg, common["assignment"], force=True)
         if not res["success"]:
             raise RuntimeError("generate_assignment failed on the worker:\n"
                                + res.get("error", "") + res.get("log", ""))
@@ -349,7 +349,7 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
             # the per-submission timeout must not hold back, or be blamed on, this one)
             t_fb = 0.0
             if with_feedback:
-                rec["feedback_ok"], t_fb = _feedback(cfg, course, assignment, student)
+                rec["feedback_ok"], t_fb = _feedback(cfg, assignment, student)
             rec["timing"]["feedback"] = t_fb
             rec["feedback"] = read_tree(course / "feedback" / student / assignment)
             for sub in ("submitted", "autograded", "feedback"):
@@ -364,7 +364,7 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
                 cpu0 = _cpu()
                 write_tree(course / "submitted" / student / assignment, files)
                 _Clock.marks = {}
-                res = _run(Autograde, cfg, course, assignment, student, force=True,
+                res = _run(Autograde, cfg, assignment, student, force=True,
                            create_student=True)
                 t1 = time.perf_counter()
                 cpu1 = _cpu()
@@ -425,7 +425,7 @@ def _feedback_app_class():
     return SharedExporterFeedback
 
 
-def _feedback(cfg, course: Path, assignment: str, student: str) -> tuple[bool, float]:
+def _feedback(cfg, assignment: str, student: str) -> tuple[bool, float]:
     """Generate one student's feedback (in the shard's feedback thread): (success, seconds)."""
     from nbgrader.coursedir import CourseDirectory
     from nbgrader.utils import capture_log
