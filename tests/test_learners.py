@@ -140,10 +140,10 @@ def _max_bias_estimate(double: bool, seed: int) -> float:
     seen = []
 
     def record(step, trained):
-        if step > 400:
+        if step > 350:
             seen.append(trained.q(0).mean())
 
-    dqn.dqn(MaxBias(), n_steps=1000, rng=_rng(seed), double=double, gamma=1.0, hidden=32,
+    dqn.dqn(MaxBias(), n_steps=700, rng=_rng(seed), double=double, gamma=1.0, hidden=32,
             lr=3e-2, batch_size=32, buffer_size=60, learning_starts=60, train_freq=2,
             gradient_steps=1, target_update=60, loss="mse", epsilon=1.0, callback=record,
             callback_every=20)
@@ -152,8 +152,10 @@ def _max_bias_estimate(double: bool, seed: int) -> float:
 
 def test_double_dqn_estimates_the_maximization_bias_lower():
     plain, double = _max_bias_estimate(False, 0), _max_bias_estimate(True, 0)
-    # every true value is 0. Seeds 0-3 give plain 0.37-0.52 and double 0.26-0.35, a gap of
-    # 0.10-0.17; with `double` ignored the two runs are the same run (the gap is exactly 0)
+    # every true value is 0. Seed 0 gives plain 0.51, double 0.31; seeds 0-7 give plain
+    # 0.44-0.76 and a gap of 0.02-0.39 (7 of 8 above 0.05). With `double` ignored the two
+    # runs are the same run, draw for draw: the gap is exactly 0, whatever the seed
+    # (so this seeded test cannot pass by luck with the bug)
     assert plain > 0.2, f"DQN's estimate {plain:.3f}: the maximization bias should show"
     assert plain - double > 0.05, (f"Double DQN's estimate {double:.3f} is not below DQN's "
                                    f"{plain:.3f}: is `double` passed to the targets?")
@@ -235,8 +237,9 @@ def test_actors_learn_a_two_state_mdp(learner):
     if learner == "reinforce":
         t = pg.reinforce(env, n_episodes=300, rng=_rng(1), hidden=16, lr=1e-2)
     elif learner in ("one_step_actor_critic", "reinforce_with_critic"):
-        t = getattr(ac, learner)(env, n_episodes=300, rng=_rng(1), hidden=16,
-                                 lr_actor=1e-2, lr_critic=1e-2)
+        kw = dict(critic_epochs=5) if learner == "reinforce_with_critic" else {}
+        t = getattr(ac, learner)(env, n_episodes=200, rng=_rng(1), hidden=16,
+                                 lr_actor=1e-2, lr_critic=1e-2, **kw)
     else:
         kw = dict(n_epochs=2, batch_size=None) if learner == "ppo" else {}
         t = getattr(ac, learner)(env, n_steps=2400, rng=_rng(1), n_envs=4, rollout=8,
@@ -254,8 +257,9 @@ def test_critic_does_not_bootstrap_through_a_terminal_state(learner):
     # critic that bootstraps through it converges to 1 / (1 - 0.5) = 2 instead of V = 1
     env = Bandit(means=(1.0, 1.0))
     if learner in ("one_step_actor_critic", "reinforce_with_critic"):
+        kw = dict(critic_epochs=5) if learner == "reinforce_with_critic" else {}
         t = getattr(ac, learner)(env, n_episodes=200, rng=_rng(0), gamma=0.5, hidden=16,
-                                 lr_actor=1e-2, lr_critic=1e-2)
+                                 lr_actor=1e-2, lr_critic=1e-2, **kw)
     else:
         kw = dict(n_epochs=2, batch_size=None) if learner == "ppo" else {}
         t = getattr(ac, learner)(env, n_steps=1600, rng=_rng(0), gamma=0.5, n_envs=4,
@@ -375,13 +379,35 @@ def test_hashed_tile_coding_applies_a_repeated_index_twice():
     out = fa.semi_gradient_sarsa(Bandit(means=(1.0, 1.0)), tiles, n_episodes=1, alpha=0.1,
                                  rng=_rng(0), epsilon=0.0)
     assert_allclose(out.w.sum(), 0.1 * 4 * 1.0)
+    # two steps of reward 1 (one action, gamma = 1): the bootstrapped step, then the
+    # terminal one: w1 = alpha n r (delta = r + q - q = r), w2 = w1 + alpha n (r - n w1)
+    out = fa.semi_gradient_sarsa(TwoSteps(), tiles, n_episodes=1, alpha=0.1, rng=_rng(0))
+    w1 = 0.1 * 4 * 1.0
+    assert_allclose(out.w, [[w1 + 0.1 * 4 * (1.0 - 4 * w1)]])
+
+
+class TwoSteps(gym.Env):
+    """One observation (0.5), one action, reward 1 per step, terminated after two steps."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(1)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.5]), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.array([0.5]), 1.0, self.t == 2, False, {}
 
 
 def test_approximate_q_iteration_stops_at_terminal_transitions():
     # one state, one action: reward 1 then terminal (the next state is the same state):
     # Q = 1, not 1 / (1 - gamma)
     batch = fa.Transitions(s=np.array([0]), a=np.array([0]), r=np.array([1.0]),
-                           s2=np.array([0]), terminated=np.array([True]))
+                           s2=np.array([0]), terminated=np.array([True]),
+                           end=np.array([True]))
     out = fa.approximate_q_iteration(batch, np.eye(1), n_actions=1, gamma=0.9, n_iter=20)
     assert_allclose(out.theta, [[1.0]])
     fq = fa.fitted_q_iteration(batch, n_actions=1, gamma=0.9, n_iter=5, rng=_rng(0),
