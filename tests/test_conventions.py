@@ -19,7 +19,8 @@ import pytest
 import scipy.sparse as sp
 
 import rl101.mdp as mdp_module
-from rl101 import control, dp, envs, lp, mc, schedules, td, traces
+from rl101 import ac, control, dp, dqn, envs, fa, lp, mc, pg, schedules, td, traces
+from rl101 import alphazero as az
 from rl101._records import Episode
 from rl101.mdp import MDP, random_mdp
 
@@ -100,6 +101,29 @@ CALLS = {
     "maze_schedule": lambda **kw: envs.maze_schedule(**{"variant": "goal_nearby",
                                                         "switch_episode": 3, **kw}),
     "EnvSchedule": lambda **kw: envs.EnvSchedule(**{"changes": {0: _env()}, **kw}),
+    # the deep modules (chapters 7-11): tiny budgets, the base call runs in milliseconds
+    "dqn": lambda **kw: dqn.dqn(**{"env": _env(), "n_steps": 2, "rng": _rng(), "hidden": 4,
+                                   "learning_starts": 2, **kw}),
+    "reinforce": lambda **kw: pg.reinforce(**{"env": _env(), "n_episodes": 1, "rng": _rng(),
+                                              "hidden": 4, **kw}),
+    "ppo": lambda **kw: ac.ppo(**{"env": _env(), "n_steps": 4, "rng": _rng(), "n_envs": 1,
+                                  "rollout": 4, "hidden": 4, **kw}),
+    "a2c": lambda **kw: ac.a2c(**{"env": _env(), "n_steps": 4, "rng": _rng(), "n_envs": 1,
+                                  "rollout": 4, "hidden": 4, **kw}),
+    "one_step_actor_critic": lambda **kw: ac.one_step_actor_critic(
+        **{"env": _env(), "n_episodes": 1, "rng": _rng(), "hidden": 4, **kw}),
+    "reinforce_with_critic": lambda **kw: ac.reinforce_with_critic(
+        **{"env": _env(), "n_episodes": 1, "rng": _rng(), "hidden": 4,
+           "episodes_per_update": 1, "critic_epochs": 1, **kw}),
+    "sac": lambda **kw: ac.sac(**{"env": gym.make("Pendulum-v1"), "n_steps": 2, "rng": _rng(),
+                                  "hidden": 4, "batch_size": 2, "learning_starts": 1, **kw}),
+    "alphazero_train": lambda **kw: az.train(**{"game": "tictactoe", "rng": _rng(),
+                                                "n_iterations": 1, "games_per_iteration": 1,
+                                                "n_simulations": 2, "hidden": 4,
+                                                "batch_size": 4, **kw}),
+    "semi_gradient_sarsa": lambda **kw: fa.semi_gradient_sarsa(
+        **{"env": gym.make("MountainCar-v0"), "tiles": fa.mountain_car_tiles(2, 2),
+           "n_episodes": 1, "alpha": 0.1, "rng": _rng(), "max_steps": 3, **kw}),
 }
 
 # (function, bad keyword arguments): the wrong *kind* of object -> TypeError
@@ -163,6 +187,36 @@ WRONG_TYPE = [
     ("maze_schedule", {"switch_episode": 3.0}),
     ("EnvSchedule", {"changes": [_env()]}),
     ("EnvSchedule", {"changes": {0: "maze"}}),
+    ("dqn", {"env": "CartPole-v1"}),
+    ("dqn", {"env": gym.make("Pendulum-v1")}),
+    ("dqn", {"rng": 0}),
+    ("dqn", {"n_steps": 2.0}),
+    ("dqn", {"learning_starts": 1.5}),
+    ("dqn", {"callback": 3}),
+    ("dqn", {"lr": "fast"}),
+    ("reinforce", {"env": "CartPole-v1"}),
+    ("reinforce", {"rng": 0}),
+    ("reinforce", {"n_episodes": 1.0}),
+    ("reinforce", {"callback": 3}),
+    ("ppo", {"env": gym.make("Pendulum-v1")}),
+    ("ppo", {"rng": 0}),
+    ("ppo", {"n_envs": 1.0}),
+    ("ppo", {"callback": 3}),
+    ("a2c", {"env": None}),
+    ("a2c", {"rollout": "5"}),
+    ("one_step_actor_critic", {"env": "CartPole-v1"}),
+    ("one_step_actor_critic", {"max_steps": 2.5}),
+    ("reinforce_with_critic", {"rng": 1}),
+    ("reinforce_with_critic", {"episodes_per_update": 1.0}),
+    ("sac", {"env": _env()}),
+    ("sac", {"rng": 0}),
+    ("sac", {"alpha": "auto"}),
+    ("sac", {"callback": 3}),
+    ("alphazero_train", {"rng": 0}),
+    ("alphazero_train", {"games_per_iteration": 1.0}),
+    ("alphazero_train", {"lr": "fast"}),
+    ("semi_gradient_sarsa", {"rng": 0}),
+    ("semi_gradient_sarsa", {"n_episodes": 1.0}),
 ]
 
 # (function, bad keyword arguments): the right kind with a wrong value -> ValueError
@@ -205,6 +259,28 @@ WRONG_VALUE = [
     ("TabularEnv", {"render_mode": "human"}),
     ("maze_schedule", {"switch_episode": 0}),
     ("EnvSchedule", {"changes": {}}),
+    ("dqn", {"n_steps": 0}),
+    ("dqn", {"gamma": 1.5}),
+    ("dqn", {"learning_starts": -1}),
+    ("dqn", {"final_epsilon": 1.5}),
+    ("dqn", {"loss": "l1"}),
+    ("dqn", {"lr": 0.0}),
+    ("reinforce", {"n_episodes": 0}),
+    ("reinforce", {"beta": -1.0}),
+    ("ppo", {"clip": 2.0}),
+    ("ppo", {"n_envs": 0}),
+    ("a2c", {"gamma": -0.1}),
+    ("one_step_actor_critic", {"max_steps": 0}),
+    ("one_step_actor_critic", {"lr_actor": 0.0}),
+    ("reinforce_with_critic", {"critic_epochs": 0}),
+    ("sac", {"alpha": -0.1}),
+    ("sac", {"tau": 1.5}),
+    ("sac", {"learning_starts": -1}),
+    ("alphazero_train", {"games_per_iteration": 0}),
+    ("alphazero_train", {"n_iterations": 0}),
+    ("alphazero_train", {"c": -1.0}),
+    ("semi_gradient_sarsa", {"n_episodes": 0}),
+    ("semi_gradient_sarsa", {"gamma": 2.0}),
 ]
 
 
@@ -241,7 +317,8 @@ def test_a_wrong_value_is_a_value_error(case):
 def test_the_cases_cover_every_module():
     modules = {CALLS[name].__code__.co_names[0] if name not in ("MDP", "random_mdp") else "mdp"
                for name, _ in WRONG_TYPE}
-    assert {"mdp", "dp", "lp", "mc", "td", "control", "traces", "schedules", "envs"} <= modules
+    assert {"mdp", "dp", "lp", "mc", "td", "control", "traces", "schedules", "envs", "dqn",
+            "pg", "ac", "az", "fa"} <= modules
 
 
 # -- names ----------------------------------------------------------------------------------
