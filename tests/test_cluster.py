@@ -1,8 +1,8 @@
 """Grading on a real Dask cluster and into a real PostgreSQL gradebook (issue 11).
 
 Real processes throughout: a ``dask scheduler`` and two ``dask worker`` processes over TCP on
-127.0.0.1, a throw-away PostgreSQL server (tests/pgserver.py), ``rl101 grade`` as a command. A handful
-of chapter-2 submissions: solutions, the release as handed out (blank), a typical wrong answer
+127.0.0.1, a throw-away PostgreSQL server (tests/pgserver.py), ``rl101 grade`` as a command. A
+handful of chapter-2 submissions: solutions, the release as handed out (blank), a typical wrong answer
 from tests/banks, a broken notebook.
 """
 
