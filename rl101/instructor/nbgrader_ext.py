@@ -488,8 +488,8 @@ class TwoProcessExecute(ResilientExecute):
             raise exc
         if isinstance(exc, KernelTimeout):
             outputs.append(error_output(
-                "CellTimeoutError", f"your code did not finish within the time limit of "
-                f"{self.timeout} s for this test cell"))
+                "CellTimeoutError", f"your code took more than the time limit of {self.timeout} "
+                "s (all its calls by this test cell together)"))
         elif exc is not None:
             outputs.append(error_output(type(exc).__name__, " ".join(str(exc).split())[:4000]))
         cell.outputs = outputs

@@ -315,12 +315,14 @@ class Link:
     ``transport.exchange(raw_request, timeout)`` delivers a pickled request to
     :mod:`rl101._remote` in the kernel and returns the reply payload (a dict decoded from JSON),
     or raises :class:`KernelTimeout` / :class:`KernelDied`; ``transport.close()`` ends a cell's
-    requests. ``deadline`` (``time.monotonic()``) bounds every request of the current cell.
+    requests. ``budget`` (seconds, or ``None``) is what the current cell's requests may take in
+    all: the student's code is charged for the time the kernel takes to answer, not for the
+    test's own work between the requests (reference solutions, comparisons).
     """
 
     def __init__(self, transport):
         self.transport = transport
-        self.deadline: float | None = None
+        self.budget: float | None = None
         self.calls = 0
 
     def close(self) -> None:
@@ -329,11 +331,16 @@ class Link:
     def request(self, op: str, *, leaves=(), **fields) -> dict:
         blob = io.BytesIO()
         _Pickler(blob, protocol=5).dump({"op": op, **fields})
-        timeout = None if self.deadline is None else max(0.0, self.deadline - time.monotonic())
+        timeout = self.budget
         if timeout is not None and timeout <= 0:
             raise KernelTimeout("the cell's time limit was reached")
         self.calls += 1
-        payload = self.transport.exchange(blob.getvalue(), timeout)
+        start = time.monotonic()
+        try:
+            payload = self.transport.exchange(blob.getvalue(), timeout)
+        finally:
+            if self.budget is not None:
+                self.budget -= time.monotonic() - start
         if not isinstance(payload, dict):
             raise BadReply("the kernel's reply is not a JSON object")
         if "raise" in payload:
@@ -588,7 +595,7 @@ class TrustedCells:
             from_kernel: bool = True) -> tuple[str, BaseException | None]:
         """Run a cell here; returns (what it printed, the exception it raised or None)."""
         out = io.StringIO()
-        self.link.deadline = None if timeout is None else time.monotonic() + timeout
+        self.link.budget = timeout
         try:
             code = compile(source, f"<{label}>", "exec")
             with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
@@ -598,9 +605,9 @@ class TrustedCells:
         except (KernelDied, KeyboardInterrupt):
             raise
         except BaseException as exc:  # noqa: BLE001 - a failed test, whatever it raised
-            self.link.deadline = None
+            self.link.budget = None
             self.link.close()
             return out.getvalue(), exc
-        self.link.deadline = None
+        self.link.budget = None
         self.link.close()
         return out.getvalue(), None
