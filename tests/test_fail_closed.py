@@ -108,6 +108,57 @@ def test_integrity_flag_is_the_first_output():
     assert _score(nb.cells[1]) == 2
 
 
+def test_the_integrity_message_says_what_was_zeroed_and_why():
+    """A flag that is not local zeroes its exercise and every test cell below it: the flagged
+    exercise's message says so (cell, line, construct), and a later exercise's message says
+    that its own answer was not flagged and which cell above zeroed it; a local flag
+    (``os._exit``) says that only its own exercise lost its points."""
+    from rl101.instructor.nbgrader_ext import IntegrityScan
+
+    def solution(gid, src):
+        return new_code_cell(src, metadata={"nbgrader": {
+            "grade": False, "solution": True, "locked": False, "grade_id": gid,
+            "schema_version": 3}})
+
+    def test(gid):
+        cell = _test_cell([])
+        cell.metadata.nbgrader.grade_id = gid
+        return cell
+
+    setup = new_code_cell("from rl101 import grading", metadata={"nbgrader": {
+        "grade": False, "solution": False, "locked": True, "grade_id": "setup",
+        "schema_version": 3}})
+    nb = new_notebook(cells=[
+        setup, solution("w", "def w():\n    return 0"), test("test_w"),
+        solution("x", "def f():\n    return 1\ngrading = 0"), test("test_x"),
+        solution("y", "def y():\n    return 2"), test("test_y_a"), test("test_y_b"),
+        solution("z", "import os\ndef z():\n    os._exit(1)"), test("test_z")])
+    nb, _ = IntegrityScan().preprocess(nb, {})
+    msg = {c.metadata.nbgrader.grade_id: c.outputs[0].evalue for c in nb.cells
+           if c.metadata.nbgrader.get("grade") and c.outputs}
+    assert set(msg) == {"test_x", "test_y_a", "test_y_b", "test_z"}, msg
+    assert _score(nb.cells[2]) == 2
+    own = msg["test_x"]
+    assert "zero points for this exercise and for every test cell below the solution cell 'x'" \
+        in own, own
+    assert "'x' was flagged (line 3: `grading = 0`" in own, own
+    assert "can change what later tests rely on" in own, own
+    for gid in ("test_y_a", "test_y_b"):
+        later = msg[gid]
+        assert "zero points for this test cell, although its own exercise was not flagged" \
+            in later, later
+        assert "The solution cell 'x' above it was flagged (line 3: `grading = 0`" in later
+        assert "every test cell below 'x' is zeroed" in later, later
+    # the kernel-killing flag is local: its own exercise only, and it says so; the earlier
+    # rebinding still zeroes this cell, and the message names both
+    last = msg["test_z"]
+    assert "zero points for this exercise only" in last, last
+    assert "'z' was flagged (line 3: `os._exit(1)`" in last, last
+    assert "later exercises keep their points" in last, last
+    assert "'x' above it was flagged" in last, last
+    assert "zero points for this exercise:" not in " ".join(msg.values())
+
+
 def test_the_config_drops_results_right_before_saving_grades():
     """course/nbgrader_config.py runs FailClosedScores after the scan, just before saving."""
     import ast

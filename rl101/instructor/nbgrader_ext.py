@@ -13,8 +13,11 @@ They are switched on in ``course/nbgrader_config.py``, so the plain nbgrader com
   other exercise is still graded.
 * :class:`IntegrityScan` (autograde, after execution): runs :mod:`rl101.instructor.integrity` on the
   solution cells; each flag gives the matching test cells (``test_<grade_id>...``), and every
-  test cell below the flagged cell, an error as first output, hence zero points, and is
-  recorded in the notebook metadata under ``rl101``.
+  test cell below the flagged cell (unless all its flags are local, like ``os._exit``), an
+  error as first output, hence zero points, and is recorded in the notebook metadata under
+  ``rl101``. The message (:func:`integrity_message`) says what was zeroed and why: the
+  flagged solution cell, its line and construct, and, on a later exercise's test cell, that
+  it is zeroed only because a construct above it can change what later tests rely on.
 * :class:`FailClosedScores` (autograde, after the scan, right before ``SaveAutoGrades``): drops
   every ``execute_result`` and ``display_data`` output of the test cells, so that the only
   outputs nbgrader's ``determine_grade`` can read are errors and stderr (zero) or nothing (full
@@ -212,6 +215,52 @@ class ResilientExecute(Execute):
         return cell, resources
 
 
+def _tests_cell_of(meta: dict, solution_gid: str) -> bool:
+    """Whether the test cell with this metadata grades the solution cell ``solution_gid``."""
+    gid = meta.get("grade_id", "")
+    return gid == f"test_{solution_gid}" or gid.startswith(f"test_{solution_gid}_")
+
+
+def _flag_text(f) -> str:
+    return f"line {f.line}: `{f.code}` {f.reason}"
+
+
+def integrity_message(flags, *, above: list[str], own: list[str]) -> str | None:
+    """The IntegrityFlag message of one test cell: what is zeroed and why.
+
+    ``own``: the flagged solution cells this test cell grades; ``above``: the solution cells
+    above it with a flag that is not local (a construct that can change what later tests rely
+    on, e.g. a rebound ``grading``), each of which zeroes every test cell below it. ``None``
+    when the cell is not zeroed.
+    """
+    if not own and not above:
+        return None
+    parts = []
+    for s in own:
+        mine = [f for f in flags if f.cell == s]
+        spreads = not all(f.local for f in mine)
+        scope = ("zero points for this exercise and for every test cell below the solution "
+                 f"cell {s!r}" if spreads else "zero points for this exercise only")
+        text = "; ".join(_flag_text(f) for f in mine)
+        msg = f"Integrity flag: {scope}. The solution cell {s!r} was flagged ({text})."
+        if spreads:
+            msg += (" That construct can change what later tests rely on, so every test "
+                    "cell below that solution cell is zeroed too.")
+        else:
+            msg += (" That construct affects only its own cell's run, so later exercises keep "
+                    "their points.")
+        parts.append(msg)
+    for s in above:
+        if s in own:
+            continue
+        text = "; ".join(_flag_text(f) for f in flags if f.cell == s and not f.local)
+        parts.append(f"Integrity flag: zero points for this test cell, although its own "
+                     f"exercise was not flagged. The solution cell {s!r} above it was "
+                     f"flagged ({text}); that construct can change what later tests rely on, "
+                     f"so every test cell below {s!r} is zeroed.")
+    return " ".join(parts) + " If this is a mistake, ask your instructor for a manual review."
+
+
 class IntegrityScan(NbGraderPreprocessor):
     """Zero the exercises whose solution cells fail the :mod:`rl101.instructor.integrity` scan."""
 
@@ -224,37 +273,34 @@ class IntegrityScan(NbGraderPreprocessor):
         flagged = {f.cell for f in flags}
         if not flagged:
             return nb, resources
-        by_cell: dict[str, list[str]] = {}
-        for f in flags:
-            by_cell.setdefault(f.cell, []).append(str(f))
-        # a flagged cell can change what every later test relies on (a rebound ``grading``
-        # makes every later check pass): zero its own tests and every test cell below it,
-        # unless all its flags are local (``os._exit`` kills only its own run)
-        above: list[str] = []
         for cell in nb.cells:
             meta = _meta(cell)
-            gid = meta.get("grade_id", "")
-            if (cell.cell_type == "code" and meta.get("solution") and gid in flagged
-                    and not all(f.local for f in flags if f.cell == gid)):
-                above.append(gid)
-            if cell.cell_type != "code" or not meta.get("grade") or meta.get("solution"):
+            if (cell.cell_type != "code" or not meta.get("grade") or meta.get("solution")):
                 continue
-            hits = [s for s in flagged if gid == f"test_{s}" or gid.startswith(f"test_{s}_")]
-            if hits:
-                text = "; ".join(m for s in hits for m in by_cell[s])
-                why = f"zero points for this exercise: {text}."
-            elif above:
-                why = (f"zero points: the solution cell {above[0]!r} above changed what the "
-                       f"tests rely on ({by_cell[above[0]][0]}).")
-            else:
+            why = integrity_message(flags, above=self._above(nb, cell, flags),
+                                    own=[s for s in dict.fromkeys(f.cell for f in flags)
+                                         if _tests_cell_of(meta, s)])
+            if why is None:
                 continue
             # first, so that nothing the cell printed before it can be read as a score
-            cell.outputs.insert(0, error_output(
-                "IntegrityFlag",
-                f"{why} If this is a mistake, ask your instructor for a manual review.",
-            ))
+            cell.outputs.insert(0, error_output("IntegrityFlag", why))
         self.log.warning("integrity flags: %s", [str(f) for f in flags])
         return nb, resources
+
+    @staticmethod
+    def _above(nb, test_cell, flags) -> list[str]:
+        """The solution cells above ``test_cell`` with a flag that is not local."""
+        out = []
+        for cell in nb.cells:
+            if cell is test_cell:
+                break
+            meta = _meta(cell)
+            gid = meta.get("grade_id", "")
+            mine = [f for f in flags if f.cell == gid]
+            if (cell.cell_type == "code" and meta.get("solution") and mine
+                    and not all(f.local for f in mine)):
+                out.append(gid)
+        return out
 
 
 #: output types that nbgrader's ``determine_grade`` would read as a (partial) score
