@@ -242,6 +242,26 @@ FEEDBACK = [
     ("baseline not detached", ["detach it"], []),
     ("raises the entropy (the deck's intent)",
      ["answer_entropy = 'a' is not the right choice"], ["The right choice"]),
+    # every hint of the test cells, fed its mistake
+    ("the max subtracted in the exponent only", ["subtract max(h) before exponentiating"], []),
+    ("normalised over the whole array, not each row",
+     ["normalise each row (the last axis) on its own"], []),
+    ("phi(x, a) alone (no mean subtracted)", ["subtract the policy's average of the features"],
+     []),
+    ("the sign reversed", ["the features of the action taken minus their average"], []),
+    ("the whole return zeta_0 at every step", ["use the return-to-go zeta_t"], []),
+    ("no gamma^t (biased when gamma < 1)", ["Is each step weighted by gamma^t"], []),
+    ("baseline ignored", ["Is (zeta_t - b) used at every step?"], []),
+    ("softmax without subtracting the max (nan for large preferences)",
+     ["preferences up to 3000"], []),
+    ("global np.random for the actions", ["all the randomness must come from rng"], []),
+    ("log of softmax (overflows, -inf at logits +-1000)",
+     ["use log_softmax, not log(softmax)"], []),
+    ("returns accumulated forwards (the past rewards)",
+     ["Is delta the return-to-go minus w"], []),
+    ("H independent of theta", ["answer_entropy = 'c' is not the right choice"],
+     ["The right choice"]),
+    ("a rescaling", ["answer_entropy = 'd' is not the right choice"], ["The right choice"]),
 ]
 
 DELEGATE = {
