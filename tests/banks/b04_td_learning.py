@@ -136,6 +136,10 @@ WRONG = [
      _td0_update(sample="r + gamma * V[s2]")),
     ("td0_update", "gamma on the reward too",
      _td0_update(sample="gamma * (r if done else r + V[s2])")),
+    ("td0_update", "np.array(V) keeps an integer V's dtype (the update truncated)",
+     _td0_update().replace("np.array(V, dtype=float)", "np.array(V)")),
+    ("td0_update", "`done is True`: an np.bool_ or 1 flag bootstraps through the end",
+     _td0_update(sample="r if done is True else r + gamma * V[s2]")),
     ("td0_update", "visible-test numbers hard-coded",
      '''def td0_update(V, s, r, s2, done, alpha, gamma):
     V = np.array(V, dtype=float)
@@ -256,6 +260,10 @@ FEEDBACK = [
      ["a step cut by the time limit (truncated) is not a terminal transition"], []),
     ("step size 1/N(s) instead of alpha", ["a chain of 4 states to an exit"], []),
     ("neither", ["answer_bootstrap = 'd' is not the right choice"], ["The right choice"]),
+    ("np.array(V) keeps an integer V's dtype (the update truncated)",
+     ["integer V: compute in floats"], []),
+    ("`done is True`: an np.bool_ or 1 flag bootstraps through the end",
+     ["test the flag with `if done:`"], []),
 ]
 
 DELEGATE = {
