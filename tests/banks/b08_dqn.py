@@ -275,6 +275,34 @@ WRONG = [
     ("answer_replay", "overestimation", 'answer_replay = "d"\n'),
 ]
 
+#: what the feedback of a WRONG entry (by label) must and must not say: every hint of the test
+#: cells, fed its mistake
+FEEDBACK = [
+    ("no FIFO: a full buffer stops storing", ["FIFO: the oldest is overwritten"], []),
+    ("samples the whole capacity, empty slots included", ["draw among the filled slots only"],
+     []),
+    ("global np.random for the minibatch", ["Draw the indices with rng"], []),
+    ("each field drawn with its own indices (transitions torn apart)",
+     ["Store the five fields of a transition in the same slot"], []),
+    ("always the most recent transitions, not a random minibatch",
+     ["Draw every slot with the same probability"], []),
+    ("missing done mask (bootstraps from terminal states)",
+     ["a terminal transition's target is its reward alone"], []),
+    ("done mask inverted", ["the mask is inverted"], []),
+    ("gamma on the reward too", ["gamma discounts the next state's value only"], []),
+    ("adds the bootstrap into the caller's reward tensor in place",
+     ["do not add into reward in place"], []),
+    ("max over the online network's values", ["the target network evaluates it"], []),
+    ("plain DQN (max over the target network)", ["that is DQN's target"], []),
+    ("selection and evaluation swapped", ["swap them"], []),
+    ("max over the online network in the target",
+     ["the target uses the target network, not the online one"], []),
+    ("the max action gathered instead of the action taken", ["gather column a_j"], []),
+    ("the gradient flows into the target network (no no_grad)",
+     ["compute it under torch.no_grad()"], []),
+    ("sum instead of mean", ["the loss is the mean over the minibatch, not the sum"], []),
+]
+
 DELEGATE = {
     "replay_buffer": '''import rl101.dqn
 class ReplayBuffer(rl101.dqn.ReplayBuffer):

@@ -153,6 +153,10 @@ WRONG = [
      .replace("def gae(reward,", "def gae(reward_in,").replace(
          "(np.asarray(a, dtype=float) for a in (reward, value, next_value))",
          "(np.asarray(a, dtype=float) for a in (reward_in, value, next_value))")),
+    # (the eighth gae entry keeps the eighth td_errors entry from costing gae its points: the
+    # solution's gae calls the student's td_errors)
+    ("gae", "the sum cut at terminations only (runs on through a truncation)",
+     _gae(step="delta[t] + gamma * lam * (1.0 - terminated[t]) * running")),
     ("gae", "discounts the caller's next_value in place (next_value *= ...)",
      _gae(delta="reward + next_value - value").replace(
          "    delta = ", "    next_value *= gamma * (1.0 - terminated)\n    delta = ")),
