@@ -297,7 +297,8 @@ FEEDBACK = [
     ("selection and evaluation swapped", ["swap them"], []),
     ("max over the online network in the target",
      ["the target uses the target network, not the online one"], []),
-    ("the max action gathered instead of the action taken", ["gather column a_j"], []),
+    # (the label is shared by dqn_loss and train_dqn: both messages name the action gathered)
+    ("the max action gathered instead of the action taken", ["gather"], []),
     ("the gradient flows into the target network (no no_grad)",
      ["compute it under torch.no_grad()"], []),
     ("sum instead of mean", ["the loss is the mean over the minibatch, not the sum"], []),
