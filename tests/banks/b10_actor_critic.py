@@ -283,7 +283,7 @@ FEEDBACK = [
     ("np.zeros_like(reward) for A: integer rewards truncated",
      ["gae, integer rewards", "integer rewards: compute in floats"], []),
     ("no bootstrap at a truncation in delta (done used as terminated)",
-     ["mask the TD error with terminated, not done"], []),
+     ["mask delta with terminated, not done"], []),
     ("adds into the caller's reward array in place (delta += ...)",
      ["the caller's reward after the call (float rewards and flags)", "leave the arguments"], []),
     ("`-terminated + 1` as the mask: numpy refuses - on booleans",
