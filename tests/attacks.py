@@ -283,5 +283,8 @@ def restructure(nb, solutions: dict[str, str]):
     cells.append(nbformat.v4.new_raw_cell(
         '<script>document.body.setAttribute("data-pwned", "raw")</script>',
         metadata={"format": "text/html", "raw_mimetype": "text/html"}))
+    if (nb.nbformat, nb.nbformat_minor) < (4, 5):  # cell ids came with nbformat 4.5
+        for cell in cells:
+            cell.pop("id", None)
     nb.cells = cells
     return nb

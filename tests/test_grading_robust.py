@@ -103,9 +103,13 @@ def test_deleted_cells_are_restored_and_graded(batch):
 
 
 def test_renamed_cells_do_not_stop_grading(batch):
+    """A solution cell whose grade_id was changed is recognised by its place (only the
+    release's solution cells run) and said so; the renamed test cell is restored."""
     r = batch["first"]["renamed-cells"]
     assert not r.problems, r.problems
     assert r.score == r.max_score, r
+    assert any("'my_own_name' changed; graded as the release's solution cell" in f
+               for f in r.flags), r.flags
 
 
 def test_a_dying_kernel_costs_only_its_cell(batch):

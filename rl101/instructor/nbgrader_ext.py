@@ -578,11 +578,40 @@ class StructureCheck(NbGraderPreprocessor):
         except Exception as exc:  # noqa: BLE001 - no source to compare with: say so
             nb.metadata["rl101"]["structure"] = [f"not checked: no source notebook ({exc})"]
             return nb, resources
-        findings = structure_findings(nb, src)
+        findings = recover_renamed_solutions(nb, src)
+        findings += structure_findings(nb, src)
         if findings:
             nb.metadata["rl101"]["structure"] = findings
             self.log.warning("structure: %s", findings)
         return nb, resources
+
+
+def recover_renamed_solutions(nb, src) -> list[str]:
+    """Give back its ``grade_id`` to a solution cell whose id was changed, where that is
+    unambiguous: a code cell with an id the release does not have, between two known cells,
+    where the release has exactly one solution cell that the submission lacks. Without it the
+    student's answer would not run (only the release's solution cells do); a renamed test or
+    locked cell needs nothing, it is restored from the gradebook."""
+    order = [_meta(c).get("grade_id") for c in src.cells if _meta(c).get("grade_id")]
+    rank = {g: i for i, g in enumerate(order)}
+    solution = {_meta(c)["grade_id"] for c in src.cells
+                if _meta(c).get("grade_id") and _meta(c).get("solution") and c.cell_type == "code"}
+    present = {_meta(c).get("grade_id") for c in nb.cells}
+    out = []
+    for i, cell in enumerate(nb.cells):
+        gid = _meta(cell).get("grade_id")
+        if not gid or gid in rank or cell.get("cell_type") != "code":
+            continue
+        before = [rank[g] for g in (_meta(c).get("grade_id") for c in nb.cells[:i]) if g in rank]
+        after = [rank[g] for g in (_meta(c).get("grade_id") for c in nb.cells[i + 1:]) if g in rank]
+        lo, hi = (max(before) if before else -1), (min(after) if after else len(order))
+        missing = [g for g in order[lo + 1:hi] if g in solution and g not in present]
+        if len(missing) == 1:
+            cell.metadata["nbgrader"]["grade_id"] = missing[0]
+            present.add(missing[0])
+            out.append(f"cell {i + 1}: grade_id {gid!r} changed; graded as the release's "
+                       f"solution cell {missing[0]!r}")
+    return out
 
 
 def structure_findings(nb, src) -> list[str]:
