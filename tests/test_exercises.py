@@ -524,3 +524,13 @@ def test_hostile_outputs_run_no_script_in_a_browser(graded, tmp_path):
     SanitizeOutputs().preprocess(nb, {})
     raw.write_text(exporter.from_notebook_node(nb)[0])
     assert not body.search(_dom(raw, tmp_path))
+
+
+def test_feedback_reads_on_a_phone_and_names_each_exercise(graded):
+    root, a = graded["root"], graded["assignment"]
+    html = (root / "course" / "feedback" / "full" / a / f"{a}.html").read_text()
+    assert re.search(r'<meta[^>]*name="viewport"|<meta[^>]*content="width=device-width', html)
+    assert "white-space: pre-wrap" in html
+    headings = re.findall(r"Tests of: ([^<\n]+)", html)
+    n_tests = len(graded["scores"]["full"])
+    assert len(headings) >= n_tests, (headings, n_tests)
