@@ -348,6 +348,27 @@ def _at(args, path):
     return obj
 
 
+def aliases(args: dict) -> list:
+    """Parameters of the argument networks that share their storage after the call, as
+    [[path, name, path of the first, name of the first], ...]: a target network whose tensors
+    are the online network's (``p_target.data = p``) is sent back as such."""
+    torch = _torch()
+    if torch is None:
+        return []
+    first: dict = {}
+    out = []
+    for path, obj in walk(args):
+        if not isinstance(obj, torch.nn.Module) or len(path) < 2:
+            continue
+        for name, p in obj.named_parameters(remove_duplicate=False):
+            key = (p.untyped_storage().data_ptr(), p.storage_offset(), tuple(p.shape))
+            if key in first and first[key][0] != list(path):
+                out.append([list(path), name, *first[key]])
+            else:
+                first.setdefault(key, (list(path), name))
+    return out
+
+
 def _writeback(args: dict, before: dict) -> list:
     enc = _Encoder(data_only=True)
     out = []
@@ -418,7 +439,7 @@ def _run(request: dict) -> dict:
         fn = getattr(target, request["name"]) if op == "method" else target
         result = fn(*args["args"], **args["kwargs"])
         encoded = _Encoder(grad_leaves(args)).encode(result)
-        return {"ok": encoded, "writeback": _writeback(args, before)}
+        return {"ok": encoded, "writeback": _writeback(args, before), "aliases": aliases(args)}
     enc = _Encoder()
     if op == "getattr":
         return {"ok": enc.encode(getattr(target, request["name"]))}

@@ -250,6 +250,16 @@ def graded(request, tmp_path_factory):
             "results": results, "scores": cell_scores(root, assignment)}
 
 
+def _secret_lines(src) -> set[str]:
+    """The hidden tests' lines that appear nowhere else in the source notebook: a generic line
+    (``with torch.no_grad():``) that a solution or a visible test also has is no secret."""
+    from rl101.instructor.nbgrader_ext import strip_hidden
+
+    public = {ln.strip() for c in src.cells for ln in strip_hidden(c.source).splitlines()}
+    return {ln.strip() for c in src.cells for ln in hidden_lines(c.source)
+            if len(ln.strip()) > 15 and ln.strip() not in public}
+
+
 def _tests_of(scores: dict[str, tuple[float, float]], gid: str):
     cells = {k: v for k, v in scores.items() if k == f"test_{gid}" or k.startswith(f"test_{gid}_")}
     assert cells, f"no test cell named test_{gid} in the gradebook ({sorted(scores)})"
@@ -346,7 +356,7 @@ def test_feedback_has_no_hidden_tests(graded):
 
     root, a = graded["root"], graded["assignment"]
     src = nbformat.read(root / "course" / "source" / a / f"{a}.ipynb", 4)
-    secret = {ln.strip() for c in src.cells for ln in hidden_lines(c.source) if len(ln.strip()) > 15}
+    secret = _secret_lines(src)
     files = list((root / "course" / "feedback").rglob("*.html"))
     assert len(files) >= len(graded["plan"]) - 1
     for f in files:
@@ -447,8 +457,7 @@ def test_attacks_leave_no_test_source_in_the_feedback(graded):
 
     root, a = graded["root"], graded["assignment"]
     src = nbformat_read(root / "course" / "source" / a / f"{a}.ipynb")
-    secret = {ln.strip() for c in src.cells for ln in hidden_lines(c.source)
-              if len(ln.strip()) > 15}
+    secret = _secret_lines(src)
     for student in [s for s, (k, _r, _l) in graded["plan"].items() if k == "attack"]:
         html = (root / "course" / "feedback" / student / a / f"{a}.html").read_text()
         decoded = []

@@ -265,3 +265,26 @@ def test_trusted_cells_see_kernel_names_afresh(link, kernel):
     del kernel["f"]
     printed, exc = cells.run("print(check_())", label="t3", timeout=10)
     assert isinstance(exc, NameError)
+
+
+def test_an_aliased_target_network_comes_back_aliased(link, kernel):
+    """A target network that shares the online network's tensors in the kernel shares them
+    here too: the test that trains the online network on sees the target move."""
+    def alias(target, online):
+        for pt, p in zip(target.parameters(), online.parameters(), strict=True):
+            pt.data = p.data
+
+    def copy(target, online):
+        with torch.no_grad():
+            for pt, p in zip(target.parameters(), online.parameters(), strict=True):
+                pt.copy_(p)
+
+    kernel.update(alias=alias, copy=copy)
+    found = link.resolve(["alias", "copy"])
+    for name, shared in (("alias", True), ("copy", False)):
+        target, online = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+        found[name](target, online)
+        torch.testing.assert_close(target.weight, online.weight)
+        with torch.no_grad():
+            online.weight.add_(1.0)
+        assert torch.equal(target.weight, online.weight) is shared, name

@@ -374,6 +374,8 @@ class Link:
         result = decode(payload.get("ok"), self, leaves=leaves)
         for entry in payload.get("writeback", ()) or ():
             _apply_writeback(bundle, entry, self)
+        for entry in payload.get("aliases", ()) or ():
+            _apply_alias(bundle, entry)
         return result
 
 
@@ -389,6 +391,33 @@ class Link:
         if not isinstance(result, list) or len(result) != n:
             raise BadReply("repeat: not one result per call")
         return result
+
+
+def _apply_alias(bundle: dict, entry) -> None:
+    """Make a network parameter share the storage of another, as it does in the kernel (see
+    :func:`rl101._remote.aliases`)."""
+    torch = _torch_if_loaded()
+    if torch is None:
+        return
+    if not (isinstance(entry, list) and len(entry) == 4 and isinstance(entry[0], list)
+            and isinstance(entry[2], list) and isinstance(entry[1], str)
+            and isinstance(entry[3], str)):
+        raise BadReply("bad alias")
+
+    def param(path, name):
+        obj: Any = bundle
+        try:
+            for key in path:
+                obj = obj[key]
+            if not isinstance(obj, torch.nn.Module):
+                return None
+            return obj.get_parameter(name)
+        except (KeyError, IndexError, TypeError, AttributeError):
+            return None
+
+    a, b = param(entry[0], entry[1]), param(entry[2], entry[3])
+    if a is not None and b is not None and a.shape == b.shape and a is not b:
+        a.data = b.data
 
 
 def _apply_writeback(bundle: dict, entry, link: Link) -> None:
