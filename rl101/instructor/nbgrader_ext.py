@@ -522,10 +522,18 @@ class TwoProcessExecute(ResilientExecute):
                                    "not the submission") from exc
             return cell, resources
         # a test cell: here, with the student's code behind the link
+        from datetime import datetime, timezone
+
+        started = datetime.now(timezone.utc)
         try:
             printed, exc = self._cells.run(source, label=gid, timeout=self.timeout)
         except KernelDied as died:
             raise DeadKernelError(str(died)) from None
+        if self.record_timing:  # as nbclient records a kernel cell's (the benchmark reads it)
+            stamp = "%Y-%m-%dT%H:%M:%S.%fZ"
+            cell.setdefault("metadata", {})["execution"] = {
+                "iopub.execute_input": started.strftime(stamp),
+                "shell.execute_reply": datetime.now(timezone.utc).strftime(stamp)}
         outputs = []
         if printed:
             outputs.append(from_dict({"output_type": "stream", "name": "stdout",
