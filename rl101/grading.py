@@ -677,7 +677,8 @@ _KERNEL_REBOUND = {("builtins", "input")}
 
 def snapshot(extra: Iterable[str] = ()) -> dict[tuple[str, str], tuple[int, int | None]]:
     """Identity of every public attribute (and function code) of the watched modules."""
-    names = list(_WATCHED) + [m for m in _sys.modules if m == "rl101" or m.startswith("rl101.")]
+    names = list(_WATCHED) + [m for m in _sys.modules if (m == "rl101" or m.startswith("rl101."))
+                              and not m.startswith(("rl101.instructor", "rl101.bench"))]
     names += list(extra)
     snap: dict[tuple[str, str], tuple[int, int | None]] = {}
     for name in names:
@@ -707,9 +708,20 @@ def _take_snapshot() -> None:
     _SNAPSHOT.update({k: v for k, v in snapshot().items() if k not in _SNAPSHOT})
 
 
+#: set by the grading process (rl101.instructor.trusted) where the test cells run: no student
+#: code runs in that process, so there is nothing to check there
+_TRUSTED_PROCESS = [False]
+
+
 def assert_pristine() -> None:
     """Fail (naming the culprit) if numpy, math, numpy.testing, builtins or rl101 were
-    monkeypatched since the setup cell ran."""
+    monkeypatched since the setup cell ran.
+
+    In the student's own Jupyter the tests share the student's interpreter and this is the
+    tamper evidence; when a notebook is graded, the tests run in the grading process, which no
+    student code reaches, and this passes."""
+    if _TRUSTED_PROCESS[0]:
+        return
     current = snapshot()
     changed = []
     for key, ident in _SNAPSHOT.items():

@@ -33,6 +33,15 @@ class Loopback:
         self.closed += 1
 
 
+@pytest.fixture(autouse=True)
+def _in_process_checks_stay_on():
+    """TrustedCells switches assert_pristine off for the grading process; pytest's is not one."""
+    from rl101 import grading
+
+    yield
+    grading._TRUSTED_PROCESS[0] = False
+
+
 @pytest.fixture
 def kernel(monkeypatch):
     ns: dict = {}

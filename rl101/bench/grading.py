@@ -237,6 +237,10 @@ def run(n: int, modes: list[str], keep: Path | None = None, chapters=CHAPTERS) -
         wall, cpu = time.perf_counter() - t0, _grader_cpu() - cpu0
         grades = _grades(root, chapters)
         same = "reference" if reference is None else ("same" if grades == reference else "DIFFER")
+        if same == "DIFFER":
+            only = sorted(set(grades) ^ set(reference))
+            print(f"{mode}: grades differ from the first mode's:", *only, sep="\n  ",
+                  file=sys.stderr)
         reference = reference or grades
         rows.append((mode, cores, wall, same, cpu))
     # the notebooks' own execution (cells) from the shard path, per graded (non-broken) notebook

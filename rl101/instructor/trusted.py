@@ -601,6 +601,9 @@ class TrustedCells:
     cell is seen)."""
 
     def __init__(self, link: Link, *, name: str = "__rl101_tests__"):
+        from rl101 import grading
+
+        grading._TRUSTED_PROCESS[0] = True  # this process runs no student code
         self.link = link
         self.ns: dict[str, Any] = {"__name__": name, "__builtins__": builtins}
         self.from_kernel: dict[str, Any] = {}
