@@ -52,6 +52,8 @@ launch_buttons:
   thebe: false
 
 html:
+  # the website's address (the student bundle's README links to it)
+  baseurl: https://rl101-course.github.io/rl101/
   use_repository_button: true
   use_issues_button: false
   use_edit_page_button: false
@@ -64,11 +66,14 @@ latex:
 sphinx:
   extra_extensions:
     - rl101.instructor.sphinx_math
+    - rl101.instructor.sphinx_site
   config:
     html_copy_source: false
     # the book's own CSS (book/_static/rl101.css: wide equations scroll)
     html_static_path: ["book/_static"]
     html_css_files: ["rl101.css"]
+    # deferred, and before MathJax (priority 500): see book/_static/rl101.js
+    html_js_files: [["rl101.js", {"defer": "defer", "priority": 200}]]
     # one search box: the header's search button stays; the sidebar's search field goes
     # (sphinx-book-theme's default sidebar minus search-button-field.html)
     html_sidebars:

@@ -27,6 +27,7 @@ class Chapter:
     page: str = ""  # "book/NN-name.md"
     notebook: str = ""  # "course/source/NN-name/NN-name.ipynb"
     bank: str = ""  # "tests/banks/bNN_name.py": typical wrong answers of its exercises
+    summary: str = ""  # what the student implements (the intro's course map; MyST markdown)
 
     def __post_init__(self):
         if not self.slug.startswith(f"{self.number:02d}-"):
@@ -56,20 +57,31 @@ class Chapter:
 
 
 CHAPTERS: tuple[Chapter, ...] = (
-    Chapter(1, "01-mdps", "Markov decision processes", ("rl101.mdp", "rl101.envs")),
-    Chapter(2, "02-policy-evaluation", "Policy evaluation", ("rl101.dp", "rl101.mc")),
+    Chapter(1, "01-mdps", "Markov decision processes", ("rl101.mdp", "rl101.envs"),
+            summary="the MDP tuple, the decks' examples as arrays, returns and discounting"),
+    Chapter(2, "02-policy-evaluation", "Policy evaluation", ("rl101.dp", "rl101.mc"),
+            summary="$V^\\pi$ three ways: linear system, iterative dynamic programming, Monte Carlo"),
     Chapter(3, "03-policy-iteration", "Policy iteration, value iteration and linear programming",
-            ("rl101.dp", "rl101.lp", "rl101.plots", "rl101.widgets")),
-    Chapter(4, "04-td-learning", "Temporal-difference learning", ("rl101.td",)),
+            ("rl101.dp", "rl101.lp", "rl101.plots", "rl101.widgets"),
+            summary="policy improvement, policy iteration, value iteration, the MDP as a linear program"),
+    Chapter(4, "04-td-learning", "Temporal-difference learning", ("rl101.td",),
+            summary="a model estimated from episodes, the TD(0) update, TD(0) policy evaluation"),
     Chapter(5, "05-q-learning-sarsa", "Q-learning and SARSA",
-            ("rl101.control", "rl101.schedules")),
-    Chapter(6, "06-eligibility-traces", "Eligibility traces", ("rl101.traces",)),
+            ("rl101.control", "rl101.schedules"),
+            summary="$\\epsilon$-greedy exploration, the Q-learning update and loop, SARSA"),
+    Chapter(6, "06-eligibility-traces", "Eligibility traces", ("rl101.traces",),
+            summary="the $\\lambda$-return, eligibility traces, Watkins's Q($\\lambda$)"),
     Chapter(7, "07-function-approximation", "Function approximation",
-            ("rl101.fa", "rl101.envs")),
-    Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",)),
-    Chapter(9, "09-policy-gradients", "Policy gradients", ("rl101.pg", "rl101.envs")),
-    Chapter(10, "10-actor-critic", "Actor-critic methods", ("rl101.ac",)),
-    Chapter(11, "11-alphazero", "AlphaZero", ("rl101.alphazero", "rl101.envs")),
+            ("rl101.fa", "rl101.envs"),
+            summary="tile coding, semi-gradient TD, LSTD, approximate and fitted Q-iteration"),
+    Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",),
+            summary="replay buffers, DQN and Double DQN targets and loss, target networks"),
+    Chapter(9, "09-policy-gradients", "Policy gradients", ("rl101.pg", "rl101.envs"),
+            summary="the softmax policy and its eligibility vector, REINFORCE with returns-to-go and a baseline"),
+    Chapter(10, "10-actor-critic", "Actor-critic methods", ("rl101.ac",),
+            summary="TD errors, n-step returns and GAE, the actor-critic and PPO losses"),
+    Chapter(11, "11-alphazero", "AlphaZero", ("rl101.alphazero", "rl101.envs"),
+            summary="PUCT selection, Monte Carlo tree search, the policy-value loss, self-play"),
 )
 
 #: pages of the table of contents that are not chapters

@@ -188,32 +188,60 @@ def website_headings(source: str) -> str:
     return _NUMBERED_HEADING.sub(lambda m: f"{m.group(1)} Exercise {m.group(2)} — ", source)
 
 
-def _website_notebook(nb: Path) -> bytes:
-    """The bytes of a release notebook as the website shows it (:func:`website_headings`)."""
+#: the exercise notebook's title, "# Chapter 8 — Deep Q-networks" or "# Chapter 1 exercises:
+#: Markov decision processes": Sphinx numbers the page "8.17." already, so on the website it
+#: reads "Exercises: Deep Q-networks" (the bundle keeps the notebook's own title)
+_CHAPTER_TITLE = re.compile(r"^#[ \t]+Chapter[ \t]+\d+[ \t]*(?:exercises[ \t]*)?[—:–-]+[ \t]*",
+                            re.M | re.I)
+
+
+def website_title(source: str) -> str:
+    """``# Chapter 8 — Deep Q-networks`` becomes ``# Exercises: Deep Q-networks``."""
+    return _CHAPTER_TITLE.sub("# Exercises: ", source, count=1)
+
+
+def _is_colab_cell(cell) -> bool:
+    return cell.get("metadata", {}).get("nbgrader", {}).get("grade_id") == COLAB_GRADE_ID
+
+
+def _website_notebook(nb: Path, url: str | None = None, ref: str | None = None) -> bytes:
+    """The bytes of a release notebook as the website shows it: self-numbered headings
+    renamed (:func:`website_headings`, :func:`website_title`), the Colab cell pinned to the
+    release ``ref`` (:func:`pin_colab`) and tagged ``remove-cell`` (it still runs first in
+    the notebook; on the page it would be the first thing above the title)."""
     raw = nb.read_bytes()
     book = nbformat.reads(raw.decode("utf-8"), as_version=4)
-    changed = False
+    if url is not None:
+        pin_colab(book, url, ref)
+    first_md = True
     for cell in book.cells:
         if cell.cell_type == "markdown":
             text = website_headings(cell.source)
-            changed |= text != cell.source
+            if first_md:
+                text, first_md = website_title(text), False
             cell.source = text
-    return (nbformat.writes(book) + "\n").encode("utf-8") if changed else raw
+        elif _is_colab_cell(cell):
+            tags = list(cell.metadata.get("tags", []))
+            if "remove-cell" not in tags:
+                cell.metadata["tags"] = [*tags, "remove-cell"]
+    return (nbformat.writes(book) + "\n").encode("utf-8")
 
 
 def place_exercises(root: Path, releases: list[Path]) -> list[Path]:
-    """Copy release notebooks to ``book/exercises/`` (generated, git-ignored), with
-    self-numbered headings renamed (:func:`website_headings`; the bundle keeps the release).
+    """Copy release notebooks to ``book/exercises/`` (generated, git-ignored) as the website
+    shows them (:func:`_website_notebook`; the bundle keeps the release, Colab cell pinned).
 
     An unchanged notebook is left as it is (same bytes), so Sphinx sees nothing to rebuild;
     anything else in the folder is removed.
     """
     dest = root / "book" / "exercises"
     dest.mkdir(parents=True, exist_ok=True)
+    url = student_repository(root)
+    ref = release_tag(root, releases)
     placed = []
     for nb in releases:
         target = dest / nb.name
-        data = _website_notebook(nb)
+        data = _website_notebook(nb, url, ref)
         if not (target.is_file() and target.read_bytes() == data):
             # a fresh modification time (not the release's): Sphinx rebuilds pages by mtime
             target.write_bytes(data)
@@ -426,8 +454,14 @@ def student_repository(root: Path) -> str:
     return str(url).rstrip("/")
 
 
-def colab_source(url: str) -> str:
-    """The source of the Colab cell: installs the student package on Colab, nothing elsewhere."""
+def colab_source(url: str, ref: str | None = None) -> str:
+    """The source of the Colab cell: installs the student package on Colab, nothing elsewhere.
+
+    ``ref`` (a tag of the student repository, :func:`release_tag`) pins the package to the
+    release the notebook belongs to, so that an older notebook never gets a newer package;
+    ``course/source`` holds the cell without it and the bundle and the website pin it.
+    """
+    spec = f"git+{url}@{ref}" if ref else f"git+{url}"
     return f'''# On Google Colab: install the course's rl101 package (elsewhere: nothing to do).
 import os
 import sys
@@ -436,9 +470,19 @@ if "google.colab" in sys.modules or "COLAB_RELEASE_TAG" in os.environ:
     import importlib
     import subprocess
 
-    package = "rl101 @ git+{url}"
+    package = "rl101 @ {spec}"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", package], check=True)
     importlib.invalidate_caches()'''
+
+
+def pin_colab(nb, url: str, ref: str | None) -> bool:
+    """Pin the Colab cell of the notebook ``nb`` (a ``NotebookNode``) to ``ref``; returns
+    whether the notebook has a Colab cell."""
+    for cell in nb.cells:
+        if _is_colab_cell(cell):
+            cell.source = colab_source(url, ref)
+            return True
+    return False
 
 
 def colab_cell(url: str):
@@ -465,20 +509,176 @@ def ensure_colab_cell(path: Path, url: str) -> bool:
     return True
 
 
-def colab_problems(path: Path, url: str) -> list[str]:
-    """Why the notebook's first cell is not the Colab cell (empty list: it is)."""
+def colab_problems(path: Path, url: str, ref: str | None = None) -> list[str]:
+    """Why the notebook's first cell is not the Colab cell (pinned to ``ref``; empty list:
+    it is)."""
     nb = nbformat.read(path, as_version=4)
     if not nb.cells:
         return [f"{path.name}: no cells"]
     first = nb.cells[0]
     meta = first.metadata.get("nbgrader", {})
     problems = []
-    if first.cell_type != "code" or first.source != colab_source(url):
-        problems.append(f"{path.name}: the first cell is not the Colab cell for {url}")
+    if first.cell_type != "code" or first.source != colab_source(url, ref):
+        problems.append(f"{path.name}: the first cell is not the Colab cell for {url}"
+                        + (f" at {ref}" if ref else ""))
     if meta.get("grade_id") != COLAB_GRADE_ID or not meta.get("locked") or meta.get("grade"):
         problems.append(f"{path.name}: the Colab cell must be locked, ungraded, "
                         f"grade_id {COLAB_GRADE_ID!r}")
     return problems
+
+
+# -------------------------------------------------------------------------------------------
+# explore notebooks: a chapter page's widget cells, with what they need, for Jupyter and Colab
+# -------------------------------------------------------------------------------------------
+#: where the explore notebooks go, in the bundle and on the website (``NN-slug.ipynb``)
+EXPLORE_DIR = "book/explore"
+
+
+def _is_widget_cell(cell) -> bool:
+    """A page's interactive cell: not executed by the build (``skip-execution``), uses widgets."""
+    tags = cell.get("metadata", {}).get("tags", [])
+    return (cell.cell_type == "code" and "skip-execution" in tags
+            and ("ipywidgets" in cell.source or "widgets." in cell.source))
+
+
+def _names(source: str) -> tuple[set[str], set[str]]:
+    """(names a cell defines at top level, names it reads), from its code (magics dropped)."""
+    import ast
+    import builtins
+
+    code = "\n".join("" if ln.lstrip().startswith(("%", "!")) else ln
+                     for ln in source.splitlines())
+    tree = ast.parse(code)
+    defined: set[str] = set()
+    for node in tree.body:
+        for sub in ast.walk(node) if not isinstance(
+                node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) else [node]:
+            if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                defined.add(sub.name)
+            elif isinstance(sub, (ast.Import, ast.ImportFrom)):
+                defined |= {(a.asname or a.name).split(".")[0] for a in sub.names}
+            elif isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Store):
+                defined.add(sub.id)
+    # names bound anywhere in the cell (function arguments and locals, loop and comprehension
+    # variables) are not read from earlier cells: an over-approximation that is fine here
+    bound = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)
+             and isinstance(n.ctx, (ast.Store, ast.Del))}
+    bound |= {a.arg for n in ast.walk(tree) if isinstance(n, ast.arguments)
+              for a in [*n.posonlyargs, *n.args, *n.kwonlyargs, n.vararg, n.kwarg] if a}
+    used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    return defined, used - bound - defined - set(dir(builtins)) - {"display", "get_ipython"}
+
+
+def explore_notebook(root: Path, chapter, url: str | None = None, ref: str | None = None):
+    """The chapter's explore notebook (``nbformat`` v4), or ``None`` if its page has no widget
+    cell: the Colab cell, a title with a link to the page, the page's code cells that the
+    widget cells need (found by the names they define and read, in page order), and each
+    widget cell under the heading of its section. Generated from the page, never edited."""
+    from myst_nb.core.read import read_myst_markdown_notebook
+
+    page = root / chapter.page
+    if not page.exists():
+        return None
+    cells = read_myst_markdown_notebook(page.read_text()).cells
+    widgets = [i for i, c in enumerate(cells) if _is_widget_cell(c)]
+    if not widgets:
+        return None
+    keep: set[int] = set(widgets)
+    for w in widgets:
+        defined, needed = _names(cells[w].source)
+        needed -= defined
+        for i in range(w - 1, -1, -1):
+            c = cells[i]
+            if c.cell_type != "code" or _is_widget_cell(c):
+                continue
+            d, u = _names(c.source)
+            if d & needed:
+                keep.add(i)
+                needed = (needed - d) | (u - d)
+        if needed:
+            raise RuntimeError(f"{chapter.page}: the widget cell {w} reads {sorted(needed)}, "
+                               "which no earlier code cell of the page defines")
+    site = website_url(root) if (root / "_config.yml").exists() else ""
+    link = f"{site}book/{chapter.slug}.html" if site else f"book/{chapter.slug}.md"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"display_name": "Python 3", "language": "python",
+                                 "name": "python3"}
+    if url is not None:
+        nb.cells.append(colab_cell(url))
+        pin_colab(nb, url, ref)
+    nb.cells.append(nbformat.v4.new_markdown_cell(
+        f"# Chapter {chapter.number} — {chapter.title}: explore\n\n"
+        f"The interactive figures of [the chapter's page]({link}), which the website cannot "
+        "run. Run every cell from the top (*Run → Run All Cells*); then move the sliders. "
+        "On Colab the first cell installs the course's `rl101` package."))
+    heading = re.compile(r"^#{2,3}\s+(.+)$", re.M)
+    for i in sorted(keep):
+        if i in widgets:
+            title = None
+            for j in range(i - 1, -1, -1):
+                if cells[j].cell_type == "markdown":
+                    found = heading.findall(cells[j].source)
+                    if found:
+                        title = found[-1].strip()
+                        break
+            if title:
+                nb.cells.append(nbformat.v4.new_markdown_cell(f"## {title}"))
+        code = nbformat.v4.new_code_cell(cells[i].source)
+        nb.cells.append(code)
+    for k, cell in enumerate(nb.cells):  # stable ids: the same page gives the same bytes
+        cell["id"] = cell.get("id") if cell.get("id") == COLAB_GRADE_ID.replace("_", "-") \
+            else f"explore-{k}"
+    return nb
+
+
+def explore_notebooks(root: Path, url: str | None = None,
+                      ref: str | None = None) -> dict[str, object]:
+    """slug -> explore notebook, for every chapter whose page has widget cells."""
+    out = {}
+    for c in CHAPTERS:
+        nb = explore_notebook(root, c, url, ref)
+        if nb is not None:
+            out[c.slug] = nb
+    return out
+
+
+def website_url(root: Path) -> str:
+    """The website's address (``html.baseurl`` of ``_config.yml``), ending in ``/``."""
+    import yaml
+
+    url = ((yaml.safe_load((root / "_config.yml").read_text()) or {}).get("html") or {}).get(
+        "baseurl", "")
+    return str(url).rstrip("/") + "/" if url else ""
+
+
+def release_tag(root: Path, releases: list[Path] | None = None) -> str:
+    """The tag of the student bundle's release: ``v<rl101 version>-<hash>`` of what the bundle
+    is made of (release notebooks, the shipped package, the chapter pages the explore
+    notebooks come from). The bundle's git repository carries it as a tag, and every Colab
+    cell it ships (and the website's downloads) installs the package at exactly that tag."""
+    import rl101
+
+    h = hashlib.sha256()
+    if releases is None:
+        releases = [root / "course" / "release" / n / f"{n}.ipynb" for n in assignments(root)]
+    for nb in sorted(releases, key=lambda p: p.name):
+        if nb.exists():
+            h.update(nb.name.encode() + b"\0" + nb.read_bytes() + b"\0")
+    package = package_dir()
+    for f in shipped_files(package):
+        h.update(str(f.relative_to(package)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for c in CHAPTERS:
+        page = root / c.page
+        if page.exists():
+            h.update(c.page.encode() + b"\0" + page.read_bytes() + b"\0")
+    return f"v{rl101.__version__}-{h.hexdigest()[:10]}"
+
+
+def student_notebook(release: Path, url: str, ref: str) -> bytes:
+    """A release notebook as students get it (bundle, website download): Colab cell pinned."""
+    nb = nbformat.read(release, as_version=4)
+    pin_colab(nb, url, ref)
+    return (nbformat.writes(nb) + "\n").encode("utf-8")
 
 
 # -------------------------------------------------------------------------------------------
@@ -610,20 +810,26 @@ pip install --no-cache-dir .
 BUNDLE_README = """# rl101: student notebooks
 
 The exercise notebooks of the rl101 course book, as handed out to students
-(`book/exercises/NN-slug.ipynb`), with the `rl101` package they import.
+(`book/exercises/NN-slug.ipynb`), the explore notebooks with the chapters' sliders
+({explore}), and the `rl101` package they import. Read the chapters on the course
+website: <{site}>.
+
+This is release `{tag}` (the file `RELEASE`, and the git tag of this commit). MIT licence
+(`LICENSE`).
 
 ## Three ways in
 
-- **Colab**: the launch button of an exercise page opens its notebook on Colab; its first
-  cell installs this repository's `rl101` package there (`pip install "rl101 @ git+{url}"`)
-  and does nothing anywhere else.
+- **Colab**: the launch button of a page opens its notebook on Colab; its first cell
+  installs this repository's `rl101` package there, at this release
+  (`pip install "rl101 @ git+{url}@{tag}"`: an older notebook never gets a newer
+  package), and does nothing anywhere else.
 - **Binder**: the launch button builds `binder/` (torch's CPU build, then this package).
 - **Your laptop** (Python 3.11 or later):
 
       python -m venv .venv && . .venv/bin/activate
       pip install torch --index-url https://download.pytorch.org/whl/cpu   # the CPU build
       pip install -r requirements.txt                                      # rl101 and JupyterLab
-      jupyter lab book/exercises/
+      jupyter lab book/
 
   (On Linux a plain `pip install torch` pulls a CUDA build of several GB; on macOS and
   Windows it is the CPU build anyway. Any torch >= 2.2 works.)
@@ -646,16 +852,27 @@ def write_bundle(dest: Path, root: Path | None = None) -> Path:
     if problems:
         raise SystemExit("rl101 bundle: " + "; ".join(problems)
                          + " (rl101 colab-cell puts it into course/source)")
+    tag = release_tag(root, releases)
     (dest / "book" / "exercises").mkdir(parents=True)
-    for nb in releases:
-        shutil.copy2(nb, dest / "book" / "exercises" / nb.name)
+    for nb in releases:  # the Colab cell pinned to this release's tag
+        (dest / "book" / "exercises" / nb.name).write_bytes(student_notebook(nb, url, tag))
+    explore = explore_notebooks(root, url, tag)
+    if explore:
+        (dest / EXPLORE_DIR).mkdir(parents=True)
+        for slug, nb in explore.items():
+            (dest / EXPLORE_DIR / f"{slug}.ipynb").write_text(nbformat.writes(nb) + "\n")
     package = package_dir()  # the rl101 the notebooks were generated with
     for src in shipped_files(package):
         target = dest / "rl101" / src.relative_to(package)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src, target)
     (dest / "pyproject.toml").write_text(student_pyproject(root))
-    (dest / "README.md").write_text(BUNDLE_README.format(url=url))
+    site = website_url(root)
+    (dest / "README.md").write_text(BUNDLE_README.format(
+        url=url, tag=tag, site=site or "(the course website)",
+        explore=", ".join(f"`{EXPLORE_DIR}/{s}.ipynb`" for s in explore) or "none"))
+    (dest / "LICENSE").write_text(bundle_license(root))
+    (dest / "RELEASE").write_text(tag + "\n")
     (dest / "requirements.txt").write_text(LAPTOP_REQUIREMENTS)
     (dest / "binder").mkdir()
     (dest / "binder" / "requirements.txt").write_text(BINDER_REQUIREMENTS)
@@ -666,5 +883,54 @@ def write_bundle(dest: Path, root: Path | None = None) -> Path:
              and any(m in p.read_text(errors="ignore") for m in MARKERS)]
     if leaks:
         raise RuntimeError(f"bundle contains solution or hidden-test markers: {leaks}")
-    print(f"rl101 bundle: wrote {len(releases)} notebooks and the rl101 package to {dest}")
+    tagged = _git_release(dest, tag)
+    print(f"rl101 bundle: wrote {len(releases)} exercise notebooks, {len(explore)} explore "
+          f"notebooks and the rl101 package to {dest}, release {tag}"
+          + (" (a git repository: commit and tag made; push both: git push --tags)"
+             if tagged else " (git not found: commit it and tag the commit " + tag + ")"))
     return dest
+
+
+def _git_release(dest: Path, tag: str) -> bool:
+    """Make ``dest`` a git repository with one commit tagged ``tag`` (what the Colab cells
+    install). Returns False when git is not installed."""
+    git = shutil.which("git")
+    if git is None:
+        return False
+    env = {**os.environ, "GIT_AUTHOR_NAME": "rl101 bundle", "GIT_COMMITTER_NAME": "rl101 bundle",
+           "GIT_AUTHOR_EMAIL": "rl101@localhost", "GIT_COMMITTER_EMAIL": "rl101@localhost"}
+    for args in (["init", "-q", "-b", "main"], ["add", "-A"],
+                 ["commit", "-q", "-m", f"rl101 student bundle {tag}"],
+                 ["tag", "-a", tag, "-m", f"rl101 student bundle {tag}"]):
+        subprocess.run([git, *args], cwd=dest, check=True, env=env, capture_output=True)
+    return True
+
+
+def bundle_license(root: Path) -> str:
+    """The bundle's LICENSE: MIT (the student package's licence, see its pyproject.toml)."""
+    import yaml
+
+    cfg = yaml.safe_load((root / "_config.yml").read_text()) or {}
+    holder = f"{cfg.get('copyright', '')} {cfg.get('author', 'the rl101 course team')}".strip()
+    return f"""MIT License
+
+Copyright (c) {holder}
+
+Permission is hereby granted, free of charge, to any person obtaining a copy
+of this software and associated documentation files (the "Software"), to deal
+in the Software without restriction, including without limitation the rights
+to use, copy, modify, merge, publish, distribute, sublicense, and/or sell
+copies of the Software, and to permit persons to whom the Software is
+furnished to do so, subject to the following conditions:
+
+The above copyright notice and this permission notice shall be included in all
+copies or substantial portions of the Software.
+
+THE SOFTWARE IS PROVIDED "AS IS", WITHOUT WARRANTY OF ANY KIND, EXPRESS OR
+IMPLIED, INCLUDING BUT NOT LIMITED TO THE WARRANTIES OF MERCHANTABILITY,
+FITNESS FOR A PARTICULAR PURPOSE AND NONINFRINGEMENT. IN NO EVENT SHALL THE
+AUTHORS OR COPYRIGHT HOLDERS BE LIABLE FOR ANY CLAIM, DAMAGES OR OTHER
+LIABILITY, WHETHER IN AN ACTION OF CONTRACT, TORT OR OTHERWISE, ARISING FROM,
+OUT OF OR IN CONNECTION WITH THE SOFTWARE OR THE USE OR OTHER DEALINGS IN THE
+SOFTWARE.
+"""
