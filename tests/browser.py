@@ -162,7 +162,10 @@ PAGE_PROBE = r"""(function () {
     }
   });
   // unrendered TeX in what a reader sees (code, maths and the search box excluded)
-  var TEX = /\$[^$\n]{0,200}[\\^_{][^$\n]{0,200}\$|\\\(|\\\)|\\\[|\\\]|\\(?:alpha|beta|gamma|delta|epsilon|theta|lambda|pi|sigma|frac|sum|max|min|mathbf|mathcal|hat|left|right|leftarrow|bigl|bigr|cdot|operatorname|qquad|quad)\b/;
+  var TEX = new RegExp("\\$[^$\\n]{0,200}[\\\\^_{][^$\\n]{0,200}\\$|\\\\\\(|\\\\\\)|" +
+    "\\\\\\[|\\\\\\]|\\\\(?:alpha|beta|gamma|delta|epsilon|theta|lambda|pi|sigma|frac|" +
+    "sum|max|min|mathbf|mathcal|hat|left|right|leftarrow|bigl|bigr|cdot|operatorname|" +
+    "qquad|quad)\\b");
   if (col) {
     var walker = document.createTreeWalker(col, NodeFilter.SHOW_TEXT, {acceptNode: function (n) {
       var p = n.parentElement;

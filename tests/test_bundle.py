@@ -55,7 +55,8 @@ def test_bundle_is_public_and_complete(bundle):
         nb_path = dest / "book" / "exercises" / f"{a}.ipynb"
         nb = nbformat.read(nb_path, 4)
         assert any("YOUR CODE HERE" in c.source for c in nb.cells)
-        assert colab_problems(nb_path, URL) == []  # the launch button's notebook installs
+        # the launch button's notebook installs the package of this very release
+        assert colab_problems(nb_path, URL, (dest / "RELEASE").read_text().strip()) == []
     for path in dest.rglob("*"):
         if path.is_file() and path.suffix in {".ipynb", ".py", ".toml", ".md", ".txt"}:
             text = path.read_text()
@@ -114,6 +115,11 @@ def _run_colab_cell(monkeypatch, *, on_colab: bool) -> list:
         monkeypatch.delitem(sys.modules, "google.colab", raising=False)
     exec(colab_source(URL), {})  # noqa: S102 - the cell as students run it
     return calls
+
+
+def test_colab_cell_pins_the_release(monkeypatch):
+    assert f'"rl101 @ git+{URL}@v1.2-abc"' in colab_source(URL, "v1.2-abc")
+    assert "@" not in colab_source(URL).split("git+")[1].split('"')[0]
 
 
 def test_colab_cell_installs_on_colab_only(monkeypatch):

@@ -60,10 +60,12 @@ CHAPTERS: tuple[Chapter, ...] = (
     Chapter(1, "01-mdps", "Markov decision processes", ("rl101.mdp", "rl101.envs"),
             summary="the MDP tuple, the decks' examples as arrays, returns and discounting"),
     Chapter(2, "02-policy-evaluation", "Policy evaluation", ("rl101.dp", "rl101.mc"),
-            summary="$V^\\pi$ three ways: linear system, iterative dynamic programming, Monte Carlo"),
+            summary="$V^\\pi$ three ways: linear system, iterative dynamic programming, "
+                    "Monte Carlo"),
     Chapter(3, "03-policy-iteration", "Policy iteration, value iteration and linear programming",
             ("rl101.dp", "rl101.lp", "rl101.plots", "rl101.widgets"),
-            summary="policy improvement, policy iteration, value iteration, the MDP as a linear program"),
+            summary="policy improvement, policy iteration, value iteration, the MDP as a "
+                    "linear program"),
     Chapter(4, "04-td-learning", "Temporal-difference learning", ("rl101.td",),
             summary="a model estimated from episodes, the TD(0) update, TD(0) policy evaluation"),
     Chapter(5, "05-q-learning-sarsa", "Q-learning and SARSA",
@@ -77,7 +79,8 @@ CHAPTERS: tuple[Chapter, ...] = (
     Chapter(8, "08-dqn", "Deep Q-networks", ("rl101.dqn",),
             summary="replay buffers, DQN and Double DQN targets and loss, target networks"),
     Chapter(9, "09-policy-gradients", "Policy gradients", ("rl101.pg", "rl101.envs"),
-            summary="the softmax policy and its eligibility vector, REINFORCE with returns-to-go and a baseline"),
+            summary="the softmax policy and its eligibility vector, REINFORCE with "
+                    "returns-to-go and a baseline"),
     Chapter(10, "10-actor-critic", "Actor-critic methods", ("rl101.ac",),
             summary="TD errors, n-step returns and GAE, the actor-critic and PPO losses"),
     Chapter(11, "11-alphazero", "AlphaZero", ("rl101.alphazero", "rl101.envs"),
