@@ -87,8 +87,23 @@
       .observe(results, {childList: true, subtree: true, characterData: true});
   }
 
+  // a display formula wider than the column scrolls in its own box (rl101.css): keyboard
+  // users must be able to reach and scroll it too
+  function focusableScrollers() {
+    document.querySelectorAll('mjx-container[display="true"]').forEach(function (el) {
+      if (el.scrollWidth > el.clientWidth + 1 && !el.hasAttribute("tabindex")) {
+        el.setAttribute("tabindex", "0");
+      }
+    });
+  }
+
   texInOutputs();  // deferred: the document is parsed, MathJax has not started yet
-  function ready() { zoomableFigures(); searchResults(); }
+  function ready() {
+    zoomableFigures();
+    searchResults();
+    var mj = window.MathJax && MathJax.startup && MathJax.startup.promise;
+    if (mj) { mj.then(focusableScrollers); }
+  }
   if (document.readyState === "loading") {
     document.addEventListener("DOMContentLoaded", ready);
   } else { ready(); }
