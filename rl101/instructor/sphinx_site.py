@@ -146,7 +146,10 @@ _YLABEL = re.compile(r"\b(?:set_ylabel|ylabel)" + _CALL_STRING)
 
 
 def _plain(text: str) -> str:
+    text = text.replace("\\n", " ").replace("\\t", " ")
     text = re.sub(r"\{[^{}]*\}", "…", text) if "{" in text else text
+    if len(re.sub(r"[…\W]", "", text)) < 0.6 * len(text) - 2 or text.count("…") > 2:
+        return ""  # mostly computed ({...} of an f-string): it says nothing
     text = text.replace("$", "").replace("\\\\", "\\")
     text = re.sub(r"\\([A-Za-z]+)", r"\1", text)
     return re.sub(r"\s+", " ", text).strip(" ,;")
@@ -164,7 +167,8 @@ def figure_alt(code: str, section: str = "") -> str:
         parts.append(f"{ys[0]} against {xs[0]}")
     text = ". ".join(p for p in parts if p)
     if not text:
-        text = f"the figure of the section {section!r}" if section else "the cell's figure"
+        text = (f"the figure of the section \u201c{_plain(section)}\u201d" if section
+                else "the cell's figure")
     return ("Figure: " + text)[:400]
 
 
