@@ -21,6 +21,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -73,6 +74,7 @@ class Browser:
         self.ws = websocket.create_connection(tabs[0]["webSocketDebuggerUrl"], timeout=120,
                                               suppress_origin=True)
         self._id = 0
+        self.events: list[str] = []
         self.send("Page.enable")
         self.send("Network.enable")
         self.send("Network.setCacheDisabled", cacheDisabled=True)  # every visit a first one
@@ -86,6 +88,23 @@ class Browser:
                 if "error" in msg:
                     raise RuntimeError(f"{method}: {msg['error']}")
                 return msg.get("result", {})
+            if "method" in msg:
+                self.events.append(msg["method"])
+
+    def wait_event(self, name: str, timeout: float = 60) -> None:
+        deadline = time.monotonic() + timeout
+        while name not in self.events:
+            self.ws.settimeout(max(0.1, deadline - time.monotonic()))
+            try:
+                msg = json.loads(self.ws.recv())
+            except Exception:  # noqa: BLE001 - websocket timeout
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no {name} within {timeout} s") from None
+                continue
+            finally:
+                self.ws.settimeout(120)
+            if "method" in msg:
+                self.events.append(msg["method"])
 
     def evaluate(self, expression: str, *, timeout: float = 60):
         res = self.send("Runtime.evaluate", expression=expression, awaitPromise=True,
@@ -97,8 +116,24 @@ class Browser:
     def open(self, url: str, width: int, height: int) -> None:
         self.send("Emulation.setDeviceMetricsOverride", width=width, height=height,
                   deviceScaleFactor=1, mobile=width < 600)
+        self.events.clear()
         self.send("Page.navigate", url=url)
-        self.evaluate(READY)
+        self.wait_event("Page.loadEventFired")
+        try:
+            self.evaluate(READY)
+        except RuntimeError as exc:  # the page sent us on (a redirect): wait for that one
+            if "navigated" not in str(exc):
+                raise
+            self.events.clear()
+            self.wait_event("Page.loadEventFired")
+            self.evaluate(READY)
+
+    def resize(self, width: int, height: int) -> None:
+        """The loaded page at another width (the phone's: mobile viewport rules)."""
+        self.send("Emulation.setDeviceMetricsOverride", width=width, height=height,
+                  deviceScaleFactor=1, mobile=width < 600)
+        self.evaluate("new Promise(function (done) { requestAnimationFrame(function () {"
+                      " setTimeout(function () { done(true); }, 300); }); })")
 
     def screenshot(self, path: Path) -> None:
         data = self.send("Page.captureScreenshot", format="png")["data"]
@@ -246,7 +281,10 @@ PAGE_PROBE = r"""(function () {
   return out;
 })()"""
 
-AXE_RUN = r"""axe.run(document, {resultTypes: ["violations"]}).then(function (r) {
+#: MathJax's glyph boxes are left out (thousands of elements, their text is CSS content; the
+#: assistive MathML beside them is what a screen reader reads)
+AXE_RUN = r"""axe.run({exclude: [["mjx-container > mjx-math"]]},
+                     {resultTypes: ["violations"]}).then(function (r) {
   return r.violations.map(function (v) {
     return {id: v.id, impact: v.impact, help: v.help, nodes: v.nodes.length,
             targets: v.nodes.slice(0, 3).map(function (n) {
@@ -272,12 +310,14 @@ def serve(site: Path):
 def site_pages(site: Path) -> list[str]:
     """Every page of the book (relative paths), the search page excluded."""
     pages = [str(p.relative_to(site)) for p in sorted(site.rglob("*.html"))
-             if "_static" not in p.parts and p.name not in {"search.html", "genindex.html"}]
+             if "_static" not in p.parts
+             and p.name not in {"search.html", "genindex.html", "index.html"}]
     return [p for p in pages if not p.startswith("_")]
 
 
 def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None = None,
-              shot_pages: set[str] = frozenset(), axe: bool = True) -> dict:
+              shot_pages: set[str] = frozenset(), axe: bool = True,
+              verbose: bool = False) -> dict:
     """(page, width) -> the probe's record (+ ``axe``: the violations); and ``search``: the
     search page's result snippets for a query."""
     pages = pages if pages is not None else site_pages(site)
@@ -287,17 +327,26 @@ def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None 
     with tempfile.TemporaryDirectory() as tmp:
         browser = Browser(Path(tmp) / "profile")
         try:
-            for width, height in WIDTHS.items():
-                for page in pages:
-                    browser.open(f"{base}/{page}", width, height)
+            for page in pages:
+                if verbose:
+                    print(f"{page}", file=sys.stderr, flush=True)
+                first = True
+                for width, height in WIDTHS.items():
+                    if first:  # one load per page; the phone width re-lays it out
+                        browser.open(f"{base}/{page}", width, height)
+                    else:
+                        browser.resize(width, height)
                     if shots is not None and page in shot_pages:
                         name = page.replace("/", "-").removesuffix(".html")
+                        browser.evaluate("window.scrollTo(0, 0); true")
                         browser.screenshot(shots / f"{name}-{width}px.png")
                     rec = browser.evaluate(PAGE_PROBE)
                     if axe:
-                        browser.evaluate(axe_js + "\n;true")
+                        if first:
+                            browser.evaluate(axe_js + "\n;true")
                         rec["axe"] = browser.evaluate(AXE_RUN, timeout=120)
                     results[(page, width)] = rec
+                    first = False
             browser.open(f"{base}/search.html?q=policy+gradient", 1280, 800)
             results["search"] = browser.evaluate(SEARCH_PROBE, timeout=60)
         finally:
@@ -399,12 +448,10 @@ def summary(results: dict, site: Path, bundle: Path | None) -> dict:
 
 
 if __name__ == "__main__":
-    import sys
-
     site = Path(sys.argv[1]).resolve()
     bundle = Path(sys.argv[2]).resolve() if len(sys.argv) > 2 else None
     t0 = time.perf_counter()
-    res = walk_site(site)
+    res = walk_site(site, verbose=True)
     s = summary(res, site, bundle)
     s["seconds"] = round(time.perf_counter() - t0, 1)
     detail = {f"{k[0]}@{k[1]}": {"links": check_links(v, site, bundle=bundle),
