@@ -160,7 +160,10 @@ READY = r"""new Promise(function (done) {
     var mj = window.MathJax && MathJax.startup && MathJax.startup.promise;
     var mathjax = document.querySelector('script[src*="mathjax"]');
     if (mathjax && !mj && Date.now() - t0 < 20000) { return setTimeout(wait, 50); }
-    Promise.resolve(mj).then(function () { return document.fonts.ready; })
+    // MathJax that never finishes (a component missing) must not hang the walk: the
+    // probe then finds the raw TeX
+    var late = new Promise(function (ok) { setTimeout(ok, 30000); });
+    Promise.race([Promise.resolve(mj), late]).then(function () { return document.fonts.ready; })
       .then(function () { setTimeout(function () { done(true); }, 150); });
   })();
 })"""
@@ -332,19 +335,26 @@ def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None 
                     print(f"{page}", file=sys.stderr, flush=True)
                 first = True
                 for width, height in WIDTHS.items():
+                    t0 = time.perf_counter()
                     if first:  # one load per page; the phone width re-lays it out
                         browser.open(f"{base}/{page}", width, height)
                     else:
                         browser.resize(width, height)
+                    t1 = time.perf_counter()
                     if shots is not None and page in shot_pages:
                         name = page.replace("/", "-").removesuffix(".html")
                         browser.evaluate("window.scrollTo(0, 0); true")
                         browser.screenshot(shots / f"{name}-{width}px.png")
                     rec = browser.evaluate(PAGE_PROBE)
+                    t2 = time.perf_counter()
                     if axe:
                         if first:
                             browser.evaluate(axe_js + "\n;true")
                         rec["axe"] = browser.evaluate(AXE_RUN, timeout=120)
+                    rec["seconds"] = {"load": round(t1 - t0, 2), "probe": round(t2 - t1, 2),
+                                      "axe": round(time.perf_counter() - t2, 2)}
+                    if verbose:
+                        print(f"  {width} px: {rec['seconds']}", file=sys.stderr, flush=True)
                     results[(page, width)] = rec
                     first = False
             browser.open(f"{base}/search.html?q=policy+gradient", 1280, 800)
@@ -458,7 +468,8 @@ if __name__ == "__main__":
                                  "tex": v["tex"], "cut": v["cut"], "overflow": v["overflow"][:5],
                                  "scrollWidth": v["scrollWidth"],
                                  "axe": [x for x in v.get("axe", [])],
-                                 "bytes": v["bytes"], "bytesByType": v["bytesByType"]}
+                                 "bytes": v["bytes"], "bytesByType": v["bytesByType"],
+                                 "seconds": v.get("seconds")}
               for k, v in res.items() if isinstance(k, tuple)}
     detail["search"] = res.get("search")
     Path(sys.argv[3] if len(sys.argv) > 3 else "walk.json").write_text(

@@ -13,10 +13,12 @@ import shutil
 from pathlib import Path
 
 KEEP = ("tex-chtml.js", "startup.js", "core.js", "input/tex.js", "output/chtml.js",
+        "output/chtml/fonts/tex.js",
         "input/tex/extensions", "output/chtml/fonts/woff-v2", "a11y", "ui", "sre")
 
 #: what a page with maths loads: MathJax's loader and the components the book uses (TeX in,
-#: CommonHTML out, MathML for screen readers), 0.66 MB; the combined ``tex-chtml.js`` adds the
+#: CommonHTML out and its font data, MathML for screen readers), 0.76 MB; the combined
+#: ``tex-chtml.js`` adds the
 #: 0.43 MB context menu (1.16 MB) that nobody reading the course needs. TeX extensions the
 #: pages use beyond the default set are fetched on demand (autoload).
 COMPONENTS = ["input/tex", "output/chtml", "a11y/assistive-mml"]
