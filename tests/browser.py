@@ -284,10 +284,16 @@ PAGE_PROBE = r"""(function () {
   return out;
 })()"""
 
+#: axe-core at the phone's width: the rules whose outcome the layout can change (every rule
+#: runs at 1280 px; the phone's run is the same page, re-laid out: colours, names, headings and
+#: landmarks do not change with the width, and a full run costs ~10 s a page)
+PHONE_RULES = ["scrollable-region-focusable", "target-size", "meta-viewport",
+               "meta-viewport-large", "image-alt", "link-name", "button-name"]
+
 #: MathJax's glyph boxes are left out (thousands of elements, their text is CSS content; the
 #: assistive MathML beside them is what a screen reader reads)
 AXE_RUN = r"""axe.run({exclude: [["mjx-container > mjx-math"]]},
-                     {resultTypes: ["violations"]}).then(function (r) {
+                     Object.assign({resultTypes: ["violations"]}, __OPTIONS__)).then(function (r) {
   return r.violations.map(function (v) {
     return {id: v.id, impact: v.impact, help: v.help, nodes: v.nodes.length,
             targets: v.nodes.slice(0, 3).map(function (n) {
@@ -350,7 +356,10 @@ def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None 
                     if axe:
                         if first:
                             browser.evaluate(axe_js + "\n;true")
-                        rec["axe"] = browser.evaluate(AXE_RUN, timeout=120)
+                        opts = {} if first else {"runOnly": {"type": "rule",
+                                                              "values": PHONE_RULES}}
+                        rec["axe"] = browser.evaluate(
+                            AXE_RUN.replace("__OPTIONS__", json.dumps(opts)), timeout=120)
                     rec["seconds"] = {"load": round(t1 - t0, 2), "probe": round(t2 - t1, 2),
                                       "axe": round(time.perf_counter() - t2, 2)}
                     if verbose:

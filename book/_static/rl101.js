@@ -97,12 +97,38 @@
     });
   }
 
+  // names that say what a control shows (axe-core: summary-name, label-content-name-mismatch):
+  // the sidebar's "show the sections" toggles have no name; the code-cell toggles and the
+  // search button have an aria-label that hides their visible text ("Show code cell source",
+  // "Search Ctrl+K")
+  function names() {
+    document.querySelectorAll("nav summary, .bd-sidenav summary").forEach(function (s) {
+      if (s.textContent.trim() || s.getAttribute("aria-label")) { return; }
+      var li = s.closest("li"), a = li && li.querySelector("a");
+      s.setAttribute("aria-label", "Sections of " + (a ? a.textContent.trim() : "this page"));
+    });
+    document.querySelectorAll("summary[aria-label], button.search-button-field[aria-label]")
+      .forEach(function (el) {
+        var text = el.textContent.replace(/\s+/g, " ").trim();
+        if (text && text !== el.getAttribute("aria-label")) { el.removeAttribute("aria-label"); }
+      });
+  }
+
+  // MathJax reads its configuration (Sphinx's inline window.MathJax) when it starts, after
+  // this deferred script: make the wide formulas focusable once it has typeset them
+  if (window.MathJax && !window.MathJax.version) {
+    window.MathJax.startup = window.MathJax.startup || {};
+    window.MathJax.startup.pageReady = function () {
+      return MathJax.startup.defaultPageReady().then(focusableScrollers);
+    };
+  }
+  window.addEventListener("resize", focusableScrollers);
+
   texInOutputs();  // deferred: the document is parsed, MathJax has not started yet
   function ready() {
     zoomableFigures();
     searchResults();
-    var mj = window.MathJax && MathJax.startup && MathJax.startup.promise;
-    if (mj) { mj.then(focusableScrollers); }
+    names();
   }
   if (document.readyState === "loading") {
     document.addEventListener("DOMContentLoaded", ready);
