@@ -481,6 +481,9 @@ if __name__ == "__main__":
                                  "seconds": v.get("seconds")}
               for k, v in res.items() if isinstance(k, tuple)}
     detail["search"] = res.get("search")
+    raw = {f"{k[0]}|{k[1]}": v for k, v in res.items() if isinstance(k, tuple)}
+    raw["search"] = res.get("search")
+    Path((sys.argv[3] if len(sys.argv) > 3 else "walk.json") + ".raw").write_text(json.dumps(raw))
     Path(sys.argv[3] if len(sys.argv) > 3 else "walk.json").write_text(
         json.dumps({"summary": s, "detail": detail}, indent=1))
     print(json.dumps(s, indent=1))
