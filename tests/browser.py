@@ -256,7 +256,11 @@ PAGE_PROBE = r"""(function () {
     col.querySelectorAll(".cell_output pre, table, .pst-scrollable-table-container, " +
                          ".cell_output .output").forEach(function (el) {
       if (!shown(el) || el.closest(".cell_input")) { return; }
-      if (el.scrollWidth > el.clientWidth + 2 && scrolls(el)) {
+      // a table may scroll in its own box when its scrollbar is always drawn (styled, as
+      // for wide equations); a one-line output must wrap
+      var bar = getComputedStyle(el, "::-webkit-scrollbar").height;
+      var tableBox = el.tagName !== "PRE" && bar !== "auto" && bar !== "";
+      if (el.scrollWidth > el.clientWidth + 2 && scrolls(el) && !tableBox) {
         out.cut.push({tag: el.tagName.toLowerCase(), cls: String(el.className).slice(0, 40),
                       hidden: el.scrollWidth - el.clientWidth,
                       text: (el.textContent || "").trim().slice(0, 80)});

@@ -71,10 +71,13 @@
     while (walker.nextNode()) { nodes.push(walker.currentNode); }
     nodes.forEach(function (node) {
       var t = node.nodeValue;
-      if (t.indexOf("\\(") < 0 && t.indexOf("\\[") < 0 && t.indexOf("$") < 0) { return; }
+      if (t.indexOf("\\") < 0 && t.indexOf("$") < 0) { return; }
       var u = t.replace(/\\\((.*?)\\\)/g, function (a, b) { return plainTex(b); })
         .replace(/\\\[(.*?)\\\]/g, function (a, b) { return plainTex(b); })
         .replace(/\$\$?([^$]+)\$\$?/g, function (a, b) { return plainTex(b); });
+      // a snippet cut inside a formula keeps one delimiter and the TeX after it
+      u = u.replace(/\\[()\[\]]/g, " ");
+      if (/\\[A-Za-z]/.test(u)) { u = plainTex(u); }
       if (u !== t) { node.nodeValue = u; }
     });
   }

@@ -195,6 +195,18 @@ _CHAPTER_TITLE = re.compile(r"^#[ \t]+Chapter[ \t]+\d+[ \t]*(?:exercises[ \t]*)?
                             re.M | re.I)
 
 
+#: a display formula written over several lines inside a list item (indented ``$$`` lines):
+#: MyST's dollarmath leaves it as text there ("$V = 0\\gamma = 1$..." on chapter 3's page)
+_INDENTED_DISPLAY = re.compile(r"^([ \t]+)\$\$[ \t]*\n(.*?)\n[ \t]*\$\$[ \t]*$", re.M | re.S)
+
+
+def website_maths(source: str) -> str:
+    """Indented multi-line ``$$`` blocks (in list items) on one line, which MyST typesets."""
+    return _INDENTED_DISPLAY.sub(
+        lambda m: m.group(1) + "$$" + " ".join(ln.strip() for ln in m.group(2).splitlines())
+        + "$$", source)
+
+
 def website_title(source: str) -> str:
     """``# Chapter 8 — Deep Q-networks`` becomes ``# Exercises: Deep Q-networks``."""
     return _CHAPTER_TITLE.sub("# Exercises: ", source, count=1)
@@ -216,7 +228,7 @@ def _website_notebook(nb: Path, url: str | None = None, ref: str | None = None) 
     first_md = True
     for cell in book.cells:
         if cell.cell_type == "markdown":
-            text = website_headings(cell.source)
+            text = website_maths(website_headings(cell.source))
             if first_md:
                 text, first_md = website_title(text), False
             cell.source = text
