@@ -293,6 +293,8 @@ ALL_PAGES = (["book/intro.html"]
              + [p for a in CHAPTERS for p in (f"book/{a}.html", f"book/exercises/{a}.html")]
              + ["book/instructor-guide.html"])
 WIDTHS = sorted(browser.WIDTHS, reverse=True)
+#: alt text that is a file's path or name ("../_images/3f2a...png"), not a description
+PATH_LIKE = re.compile(r"\.(png|svg|jpe?g|gif)$|_images/|^\.\.?/|^[0-9a-f]{20,}")
 
 
 @pytest.fixture(scope="module")
@@ -332,7 +334,7 @@ def test_student_path(site, walk, student_bundle, page, width):
         f"{rec['overflow'][:3]}"
     assert not rec["cut"], f"{page} at {width} px: content hidden at the right: {rec['cut'][:3]}"
     for fig in rec["figures"]:
-        assert fig["alt"] and not re.search(r"[/\\]|\.(png|svg|jpe?g)$", fig["alt"]), fig
+        assert fig["alt"] and not PATH_LIKE.search(fig["alt"]), fig
         # a tap opens the full-size figure (multi-panel figures are small on a phone)
         assert fig["link"] and fig["link"].split("?")[0].endswith((".png", ".svg", ".jpg")), fig
     bad = browser.serious(rec)
@@ -458,7 +460,7 @@ def test_figures_have_descriptive_alt_text(site):
     for a in CHAPTERS:
         page = (site["html"] / "book" / f"{a}.html").read_text()
         for alt in re.findall(r'<img[^>]+alt="([^"]*)"', page):
-            assert alt and not re.search(r"[/\\]|\.(png|svg|jpe?g)$", alt), (a, alt)
+            assert alt and not PATH_LIKE.search(alt), (a, alt)
 
 
 def test_pages_load_no_icon_font_script(site):

@@ -201,10 +201,11 @@ _INDENTED_DISPLAY = re.compile(r"^([ \t]+)\$\$[ \t]*\n(.*?)\n[ \t]*\$\$[ \t]*$",
 
 
 def website_maths(source: str) -> str:
-    """Indented multi-line ``$$`` blocks (in list items) on one line, which MyST typesets."""
+    """Indented multi-line ``$$`` blocks (in list items) as a block of their own: one line,
+    blank lines around it (a ``$$`` block cannot interrupt a paragraph), which MyST typesets."""
     return _INDENTED_DISPLAY.sub(
-        lambda m: m.group(1) + "$$" + " ".join(ln.strip() for ln in m.group(2).splitlines())
-        + "$$", source)
+        lambda m: "\n" + m.group(1) + "$$"
+        + " ".join(ln.strip() for ln in m.group(2).splitlines()) + "$$\n", source)
 
 
 def website_title(source: str) -> str:

@@ -175,7 +175,7 @@ def figure_alt(code: str, section: str = "") -> str:
 def _alt_text(app, doctree, docname) -> None:
     for img in doctree.findall(nodes.image):
         alt = img.get("alt", "")
-        if alt and not re.search(r"[/\\]|\.(png|svg|jpe?g)$", alt):
+        if alt and not re.search(r"\.(png|svg|jpe?g|gif)$|_images/|^\.\.?/|^[0-9a-f]{20,}", alt):
             continue
         cell = img.parent
         while cell is not None and "cell" not in cell.get("classes", []):
