@@ -187,7 +187,8 @@ def test_formgrader_shows_scores_and_saves_a_manual_grade(formgrader, browser, a
     browser.call("Page.navigate", url=page)
     # the page renders the autograded notebook with one score input per graded cell
     ids = json.loads(browser.wait_for(
-        "(() => { const s = [...document.querySelectorAll('input.score')];"
+        "(() => { if (document.readyState !== 'complete') return ''; "
+        "const s = [...document.querySelectorAll('input.score')];"
         " return s.length && JSON.stringify(s.map(e => e.id)); })()"))
     assert sorted(ids) == sorted(auto)
     shot = browser.call("Page.captureScreenshot", format="png")["data"]

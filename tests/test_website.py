@@ -84,8 +84,9 @@ def test_exercise_notebooks_are_downloadable_student_versions(site):
     for a in CHAPTERS:
         page = (html / "book" / f"{a}.html").read_text()
         links = re.findall(r'href="([^"]*\.ipynb)"', page)
-        targets = [(html / "book" / link).resolve() for link in links if "exercises" in link
-                   or a in link]
+        # the exercise notebook (a chapter with sliders also links its explore notebook,
+        # book/explore/NN.ipynb, which has no exercise)
+        targets = [(html / "book" / link).resolve() for link in links if "exercises/" in link]
         assert any(t.exists() and t.name == f"{a}.ipynb" for t in targets), (a, links)
         nb = nbformat.read(next(t for t in targets if t.exists() and t.name == f"{a}.ipynb"), 4)
         text = "\n".join(c.source for c in nb.cells)
