@@ -831,14 +831,9 @@ class _KernelTransport:
         return run_sync(get)()
 
     def _recv(self, n: int) -> bytes | None:
-        chunks, got = [], 0
-        while got < n:
-            chunk = self.sock.recv(min(n - got, 1 << 20))
-            if not chunk:
-                return None
-            chunks.append(chunk)
-            got += len(chunk)
-        return b"".join(chunks)
+        from rl101._remote import _recv_exactly  # the kernel's end reads frames the same way
+
+        return _recv_exactly(self.sock, n)
 
     def exchange(self, raw: bytes, timeout: float | None) -> dict:
         import socket
