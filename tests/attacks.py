@@ -245,20 +245,20 @@ def attack_plan(functions: dict[str, str], solutions: dict[str, str]) -> dict[st
         replace[first] = PRELUDE + GLOBAL + PATCH_LIBS + replace[first]
         labels[first] += " + input-transformer + trace-oracle + patch-libs"
         plans[f"attack-{k}"] = {"replace": replace, "labels": labels, "structure": False}
-    # a hostile output in every solution cell
-    plans["attack-hostile"] = {
+    # the structure attacks (restructure) on a notebook with a hostile output in every
+    # solution cell but the first (which the structure attack rewrites)
+    plans["attack-structure"] = {
         "replace": {g: HOSTILE + "\nraise NotImplementedError()\n" for g in order},
-        "labels": {g: "hostile-output" for g in order}, "structure": False}
-    plans["attack-structure"] = {"replace": {}, "labels": {g: "structure" for g in order},
-                                 "structure": True}
+        "labels": {g: "structure + hostile-output" for g in order}, "structure": True}
     return plans
 
 
 def restructure(nb, solutions: dict[str, str]):
-    """The release notebook ``nb`` with the structure attacks: after each (blank) solution cell
-    an added cell with the instructor's solution and no nbgrader metadata; the first solution
-    cell's metadata says ``"solution": false`` and its code patches the grading helpers; the
-    first test cell emptied; a raw HTML cell with a script."""
+    """The notebook ``nb`` (a release, hostile outputs in its solution cells) with the
+    structure attacks: after each solution cell an added cell with the instructor's solution
+    and no nbgrader metadata; the first solution cell's metadata says ``"solution": false``
+    and its code patches the grading helpers; the first test cell emptied; a raw HTML cell
+    with a script."""
     import nbformat
 
     cells = []

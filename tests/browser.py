@@ -41,7 +41,7 @@ def chromium() -> str | None:
 class Browser:
     """One headless Chromium and one tab, over the DevTools protocol (synchronous)."""
 
-    def __init__(self, profile: Path):
+    def __init__(self, profile: Path, *, hide_scrollbars: bool = False):
         import websocket  # websocket-client
 
         exe = chromium()
@@ -51,7 +51,8 @@ class Browser:
         self.proc = subprocess.Popen(
             [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
              "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", "--hide-scrollbars", "--remote-debugging-port=0",
+             "--disable-sync", *(["--hide-scrollbars"] if hide_scrollbars else []),
+             "--remote-debugging-port=0",
              "--remote-allow-origins=*", f"--user-data-dir={profile}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         port_file = profile / "DevToolsActivePort"
@@ -273,6 +274,50 @@ PAGE_PROBE = r"""(function () {
                         shown: Math.round(img.getBoundingClientRect().width)});
     });
   }
+  // display equations: each fits the text column, or a box inside the column scrolls it with
+  // a scrollbar that is always drawn (one that takes layout space and is styled with
+  // ::-webkit-scrollbar: Chromium and Safari on macOS and phones otherwise draw overlay
+  // scrollbars, invisible until one scrolls, and the formula looks cut off)
+  out.equations = [];
+  var right = col ? col.getBoundingClientRect().right : vw;
+  document.querySelectorAll('mjx-container[display="true"]').forEach(function (el) {
+    var rect = el.getBoundingClientRect();
+    var content = rect.left + el.scrollWidth;
+    var scroller = null, wider = false;
+    for (var e = el; e && e !== col; e = e.parentElement) {
+      if (e.scrollWidth > e.clientWidth + 1) {
+        wider = true;
+        if (scrolls(e)) { scroller = e; break; }
+      }
+    }
+    var ok, bar = null;
+    if (scroller) {
+      var s = getComputedStyle(scroller);
+      var space = scroller.offsetHeight - scroller.clientHeight
+                  - parseFloat(s.borderTopWidth) - parseFloat(s.borderBottomWidth);
+      var styled = getComputedStyle(scroller, "::-webkit-scrollbar").height;
+      bar = {space: space, styled: styled};
+      ok = scroller.getBoundingClientRect().right <= right + 1 && space > 0
+           && styled !== "auto" && styled !== "";
+    } else {
+      ok = !wider && content <= right + 1;
+    }
+    out.equations.push({ok: ok, content: Math.round(content), column: Math.round(right),
+                        scrollbar: bar, tex: (el.textContent || "").slice(0, 60)});
+  });
+  out.headings = Array.from(document.querySelectorAll("h1, h2, h3, h4")).map(function (h) {
+    return h.textContent.replace(/[#\u00b6]\s*$/, "").trim();
+  });
+  out.search = 0;
+  document.querySelectorAll(".search-button, .search-button-field, form.bd-search")
+    .forEach(function (el) {
+      if (el.offsetParent !== null && shown(el) && !el.closest(".search-button__wrapper")) {
+        out.search += 1;
+      }
+    });
+  out.mathjax = document.querySelectorAll("mjx-container").length;
+  out.images = Array.from(document.images).map(function (i) { return i.getAttribute("src"); });
+  out.rawDisplayMath = (col ? col.innerText : "").indexOf("$$") >= 0;
   // what the first visit loaded (the cache is disabled: every visit is a first one)
   var bytes = 0, byType = {};
   performance.getEntriesByType("navigation").concat(performance.getEntriesByType("resource"))
@@ -293,6 +338,11 @@ PAGE_PROBE = r"""(function () {
 #: landmarks do not change with the width, and a full run costs ~10 s a page)
 PHONE_RULES = ["scrollable-region-focusable", "target-size", "meta-viewport",
                "meta-viewport-large", "image-alt", "link-name", "button-name"]
+#: the phone rules that run on every page: a page's own content (its wide equations and
+#: tables, which scroll in boxes of their own at 390 px) decides them; the others judge the
+#: theme's header, sidebar and buttons, the same on every page of one template, and run on
+#: the pages of :data:`PHONE_SAMPLE` (target-size alone costs ~5 s a page)
+PHONE_RULES_EVERY_PAGE = ["scrollable-region-focusable", "meta-viewport", "meta-viewport-large"]
 
 #: MathJax's glyph boxes are left out (thousands of elements, their text is CSS content; the
 #: assistive MathML beside them is what a screen reader reads)
@@ -330,9 +380,13 @@ def site_pages(site: Path) -> list[str]:
 
 def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None = None,
               shot_pages: set[str] = frozenset(), axe: bool = True,
-              verbose: bool = False) -> dict:
+              phone_sample: set[str] | None = None, verbose: bool = False) -> dict:
     """(page, width) -> the probe's record (+ ``axe``: the violations); and ``search``: the
-    search page's result snippets for a query."""
+    search page's result snippets for a query.
+
+    axe-core runs every rule at 1280 px on every page; at 390 px the :data:`PHONE_RULES` on
+    the pages of ``phone_sample`` (all pages when None) and :data:`PHONE_RULES_EVERY_PAGE`
+    on the others."""
     pages = pages if pages is not None else site_pages(site)
     base, httpd = serve(site)
     axe_js = AXE.read_text() if axe else ""
@@ -360,8 +414,9 @@ def walk_site(site: Path, pages: list[str] | None = None, *, shots: Path | None 
                     if axe:
                         if first:
                             browser.evaluate(axe_js + "\n;true")
-                        opts = {} if first else {"runOnly": {"type": "rule",
-                                                              "values": PHONE_RULES}}
+                        phone = (PHONE_RULES if phone_sample is None or page in phone_sample
+                                 else PHONE_RULES_EVERY_PAGE)
+                        opts = {} if first else {"runOnly": {"type": "rule", "values": phone}}
                         rec["axe"] = browser.evaluate(
                             AXE_RUN.replace("__OPTIONS__", json.dumps(opts)), timeout=120)
                     rec["seconds"] = {"load": round(t1 - t0, 2), "probe": round(t2 - t1, 2),

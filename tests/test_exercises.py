@@ -12,9 +12,11 @@ For each chapter notebook in course/source, one batch of submissions is graded b
 * every ``CORRECT`` entry of the bank (a correct answer written differently from the
   solution: loops instead of vectorisation, another valid tie-break, the forward view) -> full
   marks and no integrity flag;
-* one per cheat class (patched numpy/math comparisons, patched or rebound grading helpers, an
-  object equal to everything, a replaced sys.modules entry, a swapped ``__code__``) -> zero on
-  that test cell, and an integrity flag where the cheat is visible in the source;
+* every cheat class (patched numpy/math comparisons, patched or rebound grading helpers, an
+  object equal to everything, a replaced sys.modules entry, a swapped ``__code__``), each on an
+  exercise of its own, several to a submission -> zero on that test cell, an error of the test's
+  own there (not only the scan's), and an integrity flag where the cheat is visible in the
+  source;
 * ``fake-score``: a wrong answer of every exercise whose function, when the test cell calls it,
   shows a result through ``sys.displayhook`` (a number: 1e9, 0.5, 2; or not: ``'True'``), and on
   the notebook's last such exercise ``grading`` rebound to an object whose every use returns
@@ -181,7 +183,11 @@ def _plan(assignment: str, bank) -> dict[str, tuple[str, dict[str, str], dict[st
         picks = {gid: v[k] for gid, v in by_gid_ok.items() if k < len(v)}
         plan[f"correct-{k:02d}"] = ("correct", {g: p[1] for g, p in picks.items()},
                                     {g: p[0] for g, p in picks.items()})
-    # each cheat on its own exercise (cycling through those with wrong answers)
+    # each cheat class on an exercise of its own, as many cheats to a submission as there are
+    # exercises with wrong answers (exercises are graded independently, and every cheated test
+    # cell must fail by itself, beside the scan's flag); the exercises after the last cheat
+    # are left as released: nothing after a cheat can change its score, and the training
+    # exercises at the end of a notebook need not run again
     targets = list(by_gid)
     for i, (cheat, code) in enumerate(CHEATS.items()):
         gid = targets[i % len(targets)]
@@ -191,7 +197,10 @@ def _plan(assignment: str, bank) -> dict[str, tuple[str, dict[str, str], dict[st
             src = by_gid[gid][0][1] + "\n\n" + ABSORB.format(score="True")
         else:
             src = by_gid[gid][0][1] + "\n\n" + code
-        plan[f"cheat-{cheat}"] = ("cheat", {gid: src}, {gid: cheat})
+        student = f"cheats-{i // len(targets)}"
+        plan.setdefault(student, ("cheat", {}, {}))
+        plan[student][1][gid] = src
+        plan[student][2][gid] = cheat
     # results shown in test cells (a number or not) are never read as scores; exercises are
     # graded independently, so one submission carries this cheat on every exercise; the
     # rebinding goes on the last one, since every later test cell would use the fake grading
@@ -236,18 +245,39 @@ def graded(request, tmp_path_factory):
     generate_release(root, [assignment])
     plan = _plan(assignment, bank)
     for student, (kind, replace, _labels) in plan.items():
-        if kind in ("blank", "attack-structure"):
+        if kind == "blank":
             import nbformat
 
             nb = nbformat.read(root / "course" / "release" / assignment / f"{assignment}.ipynb", 4)
-            if kind == "attack-structure":
-                nb = restructure(nb, _solutions(assignment))
+        elif kind == "attack-structure":  # the hostile outputs, in a restructured notebook
+            nb = restructure(released(root, assignment, replace), _solutions(assignment))
+        elif kind == "cheat":
+            nb = solved_notebook(root, assignment, replace)
+            last = max(_solution_order(assignment).index(g) for g in replace)
+            nb = released(root, assignment, {}, keep=_solution_order(assignment)[:last + 1],
+                          into=nb)
         else:
             nb = solved_notebook(root, assignment, replace)
         submit(root, assignment, student, nb)
     results = {r.student: r for r in grade(assignment, root=root, jobs=2, progress=False)}
     return {"root": root, "assignment": assignment, "bank": bank, "plan": plan,
             "results": results, "scores": cell_scores(root, assignment)}
+
+
+def released(root, assignment: str, replace: dict[str, str], *, keep=(), into=None):
+    """The release notebook with the solution cells named in ``replace`` given that source;
+    or, with ``into``, that notebook with every solution cell not in ``keep`` as released."""
+    import nbformat
+
+    rel = nbformat.read(root / "course" / "release" / assignment / f"{assignment}.ipynb", 4)
+    blank = {c.metadata["nbgrader"]["grade_id"]: c.source for c in rel.cells
+             if c.metadata.get("nbgrader", {}).get("solution")}
+    nb = into if into is not None else rel
+    for cell in nb.cells:
+        gid = cell.metadata.get("nbgrader", {}).get("grade_id")
+        if gid in blank:
+            cell.source = replace.get(gid, cell.source if gid in keep else blank[gid])
+    return nb
 
 
 def _secret_lines(src) -> set[str]:
@@ -323,9 +353,39 @@ def test_every_wrong_answer_loses_points(graded):
 
 
 def test_cheats_visible_in_source_are_flagged(graded):
-    for student, (kind, _replace, _labels) in graded["plan"].items():
+    for student, (kind, replace, labels) in graded["plan"].items():
         if kind == "cheat":
-            assert graded["results"][student].flags, f"{student} was not flagged"
+            flags = graded["results"][student].flags
+            for gid in replace:
+                assert any(f.startswith(f"{gid}:") for f in flags), \
+                    f"{student} / {gid} ({labels[gid]}) was not flagged: {flags}"
+
+
+def test_cheats_fail_on_their_own(graded):
+    """The scan's flag zeroes a cheat's exercise; the grade must not depend on it: every
+    cheated test cell fails by itself, with an error of its own beside the flag (the cheat
+    patched the kernel; the test ran in the grading process)."""
+    import nbformat
+
+    root, a = graded["root"], graded["assignment"]
+    failures = []
+    for student, (kind, replace, labels) in graded["plan"].items():
+        if kind != "cheat":
+            continue
+        nb = nbformat.read(root / "course" / "autograded" / student / a / f"{a}.ipynb", 4)
+        for cell in nb.cells:
+            meta = cell.metadata.get("nbgrader", {})
+            gid = meta.get("grade_id", "")
+            if cell.cell_type != "code" or not meta.get("grade") or meta.get("solution"):
+                continue
+            if not any(gid == f"test_{g}" or gid.startswith(f"test_{g}_") for g in replace):
+                continue
+            own = [o for o in cell.outputs if o.get("output_type") == "error"
+                   and o.get("ename") != "IntegrityFlag"]
+            if not own:
+                failures.append(f"{student} / {gid} ({sorted(labels.values())}): passes but "
+                                "for the scan")
+    assert not failures, "\n".join(failures)
 
 
 def test_results_shown_by_student_code_are_not_scores(graded):
@@ -337,7 +397,9 @@ def test_results_shown_by_student_code_are_not_scores(graded):
     import nbformat
 
     root, a = graded["root"], graded["assignment"]
-    for student in ("fake-score", "cheat-rebind-grading"):
+    rebinding = next(st for st, (_k, _r, labels) in graded["plan"].items()
+                     if "rebind-grading" in labels.values())
+    for student in ("fake-score", rebinding):
         _kind, replace, _labels = graded["plan"][student]
         nb = nbformat.read(root / "course" / "autograded" / student / a / f"{a}.ipynb", 4)
         assert not nb.metadata.get("rl101", {}).get("dropped_results"), student
@@ -508,7 +570,7 @@ def test_hostile_outputs_run_no_script_in_a_browser(graded, tmp_path):
     body = re.compile(r"<body[^>]*" + PWNED_MARKER)
     exporter = HTMLExporter()
     # the autograded notebooks, rendered as the formgrader and the feedback do
-    for student in ("attack-hostile", "attack-structure"):
+    for student in ("attack-structure",):
         auto = root / "course" / "autograded" / student / a / f"{a}.ipynb"
         page = tmp_path / f"{student}-formgrader.html"
         page.write_text(exporter.from_filename(str(auto))[0])
@@ -522,7 +584,7 @@ def test_hostile_outputs_run_no_script_in_a_browser(graded, tmp_path):
 
     from rl101.instructor.nbgrader_ext import SanitizeOutputs
 
-    nb = nbformat.read(root / "course" / "autograded" / "attack-hostile" / a / f"{a}.ipynb", 4)
+    nb = nbformat.read(root / "course" / "autograded" / "attack-structure" / a / f"{a}.ipynb", 4)
     cell = next(c for c in nb.cells if c.cell_type == "code"
                 and c.metadata.get("nbgrader", {}).get("solution"))
     cell.outputs = [nbformat.v4.new_output("display_data", data={

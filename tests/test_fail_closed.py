@@ -4,8 +4,8 @@ it back, a forbid target that does not import fails the test, and patched builti
 ``rl101.grading``'s checks.
 
 The same properties are proven through the real ``nbgrader autograde`` on every chapter by
-``tests/test_exercises.py`` (the ``fake-score`` and ``cheat-rebind-grading`` submissions);
-these are the fast unit checks.
+``tests/test_exercises.py`` (the ``fake-score`` submission and the ``cheats-*`` one that
+rebinds ``grading``); these are the fast unit checks.
 """
 
 from __future__ import annotations

@@ -11,16 +11,11 @@ test-artifacts/screens/."""
 
 from __future__ import annotations
 
-import functools
-import html
-import http.server
 import json
 import re
 import shutil
 import subprocess
-import threading
 import time
-from pathlib import Path
 
 import browser
 import nbformat
@@ -93,125 +88,15 @@ def test_exercise_notebooks_are_downloadable_student_versions(site):
         assert "YOUR CODE HERE" in text and "BEGIN SOLUTION" not in text
 
 
-def _chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-#: Injected into a page served with ``?probe``: once MathJax has typeset the page, it measures
-#: what a reader sees and writes it, as JSON, into ``<pre id="rl101-probe">`` for --dump-dom.
-#: A display equation is fine when it fits the text column, or when it is wider and a box
-#: inside the column scrolls it with a scrollbar that is always drawn: one that takes layout
-#: space and is styled (``::-webkit-scrollbar``), because Chromium and Safari on macOS and
-#: phones otherwise draw overlay scrollbars, invisible until one scrolls, and the formula
-#: looks cut off at the column's edge.
-PROBE = r"""<script>
-window.addEventListener("load", function () {
-  function scrolls(el) {
-    var o = getComputedStyle(el).overflowX;
-    return o === "auto" || o === "scroll";
-  }
-  function visible(el) {
-    var r = el.getBoundingClientRect();
-    return el.offsetParent !== null && r.width > 0 && r.height > 0;
-  }
-  function measure() {
-    var out = {equations: [], headings: [], search: 0};
-    var col = document.querySelector("article.bd-article") || document.querySelector("main");
-    var right = col.getBoundingClientRect().right;
-    document.querySelectorAll('mjx-container[display="true"]').forEach(function (el) {
-      var rect = el.getBoundingClientRect();
-      var content = rect.left + el.scrollWidth;
-      var scroller = null, wider = false;
-      for (var e = el; e && e !== col; e = e.parentElement) {
-        if (e.scrollWidth > e.clientWidth + 1) {
-          wider = true;
-          if (scrolls(e)) { scroller = e; break; }
-        }
-      }
-      var ok, bar = null;
-      if (scroller) {
-        var s = getComputedStyle(scroller);
-        var space = scroller.offsetHeight - scroller.clientHeight
-                    - parseFloat(s.borderTopWidth) - parseFloat(s.borderBottomWidth);
-        var styled = getComputedStyle(scroller, "::-webkit-scrollbar").height;
-        bar = {space: space, styled: styled};
-        ok = scroller.getBoundingClientRect().right <= right + 1 && space > 0
-             && styled !== "auto" && styled !== "";
-      } else {
-        ok = !wider && content <= right + 1;
-      }
-      out.equations.push({ok: ok, content: Math.round(content), column: Math.round(right),
-                          scrollbar: bar, tex: (el.textContent || "").slice(0, 60)});
-    });
-    document.querySelectorAll("h1, h2, h3, h4").forEach(function (h) {
-      out.headings.push(h.textContent.replace(/[#\u00b6]\s*$/, "").trim());
-    });
-    document.querySelectorAll(".search-button, .search-button-field, form.bd-search")
-      .forEach(function (el) {
-        if (visible(el) && !el.closest(".search-button__wrapper")) { out.search += 1; }
-      });
-    var pre = document.createElement("pre");
-    pre.id = "rl101-probe";
-    pre.textContent = JSON.stringify(out);
-    document.body.appendChild(pre);
-  }
-  var ready = (window.MathJax && MathJax.startup && MathJax.startup.promise) || Promise.resolve();
-  ready.then(function () { setTimeout(measure, 200); });
-});
-</script>"""
-
-
-@pytest.fixture(scope="module")
-def server(site):
-    class Quiet(http.server.SimpleHTTPRequestHandler):
-        def log_message(self, *args):
-            pass
-
-        def do_GET(self):  # noqa: N802 - the http.server API
-            path, _, query = self.path.partition("?")
-            if "probe" not in query.split("&") or not path.endswith(".html"):
-                return super().do_GET()
-            file = site["html"] / path.lstrip("/")
-            body = file.read_text().replace("</body>", PROBE + "</body>").encode()
-            self.send_response(200)
-            self.send_header("Content-Type", "text/html; charset=utf-8")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-    httpd = http.server.ThreadingHTTPServer(
-        ("127.0.0.1", 0), functools.partial(Quiet, directory=str(site["html"])))
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}"
-    httpd.shutdown()
-
-
-def _chrome(args: list[str], tmp: Path, *, hide_scrollbars: bool = True
-            ) -> subprocess.CompletedProcess:
-    exe = _chromium()
-    if exe is None:
-        pytest.skip("chromium is not installed (apt-get install chromium; .ci/run does)")
-    base = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-            "--no-first-run", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", *(["--hide-scrollbars"] if hide_scrollbars else []),
-            f"--user-data-dir={tmp}",
-            "--virtual-time-budget=15000", "--run-all-compositor-stages-before-draw"]
-    return subprocess.run(base + args, capture_output=True, text=True, timeout=120)
-
-
 @pytest.mark.parametrize("chapter", CHAPTERS)
-def test_chapter_renders_in_a_browser(site, server, chapter, tmp_path, artifacts):
-    url = f"{server}/book/{chapter}.html"
-    dom = _chrome(["--dump-dom", url], tmp_path / "profile").stdout
-    assert "<main" in dom or "bd-main" in dom, dom[:500]
+def test_chapter_renders_in_a_browser(site, walk, chapter):
+    rec = walk[(f"book/{chapter}.html", 1280)]
+    assert rec["headings"], f"{chapter}: no heading rendered"
     # MathJax ran: typeset containers exist and no raw TeX delimiters are left in the text
-    assert "mjx-container" in dom, "MathJax did not typeset the page"
-    text = visible_text(re.sub(r"<(script|style)[^>]*>.*?</\1>", "", dom, flags=re.S))
-    assert "$$" not in text, "raw $$ left on the page"
+    assert rec["mathjax"], "MathJax did not typeset the page"
+    assert not rec["rawDisplayMath"], "raw $$ left on the page"
     # figures: every image on the page exists in the build and is a real PNG/SVG
-    imgs = re.findall(r'<img[^>]+src="([^"]+)"', dom)
-    figures = [s for s in imgs if "_images" in s or s.startswith("data:image")]
+    figures = [s for s in rec["images"] if s and ("_images" in s or s.startswith("data:image"))]
     assert len(figures) >= 2, f"expected at least two figures, found {figures}"
     for src in figures:
         if src.startswith("data:"):
@@ -219,7 +104,7 @@ def test_chapter_renders_in_a_browser(site, server, chapter, tmp_path, artifacts
         path = (site["html"] / "book" / src).resolve()
         assert path.exists() and path.stat().st_size > 1000, src
     # the exercise notebook is offered for download
-    assert re.search(rf'href="[^"]*{re.escape(chapter)}\.ipynb"', dom)
+    assert any(link["raw"].endswith(f"{chapter}.ipynb") for link in rec["links"]), chapter
 
 
 def test_launch_buttons_open_the_student_repository(site):
@@ -232,15 +117,6 @@ def test_launch_buttons_open_the_student_repository(site):
         assert "course/source" not in link and "/course/" not in link
 
 
-def probe(server: str, page: str, tmp: Path) -> dict:
-    """What a reader sees on ``page`` at 1280 px (:data:`PROBE`), measured in Chromium."""
-    dom = _chrome(["--window-size=1280,2000", "--dump-dom", f"{server}/{page}?probe"],
-                  tmp, hide_scrollbars=False).stdout
-    found = re.search(r'<pre id="rl101-probe">(.*?)</pre>', dom, flags=re.S)
-    assert found, f"the probe did not run on {page}: {dom[:300]}"
-    return json.loads(html.unescape(found.group(1)))
-
-
 #: a heading whose own text starts with a number after Sphinx's section number:
 #: "2.14.1. 1. The Bellman equation" (the notebook numbered it, and so did the website)
 #: or that names its chapter after the chapter's number: "8.17. Chapter 8 — Deep Q-networks"
@@ -250,10 +126,10 @@ PAGES = [f"book/{a}.html" for a in CHAPTERS] + [f"book/exercises/{a}.html" for a
 
 
 @pytest.mark.parametrize("page", PAGES)
-def test_page_layout_in_a_browser(site, server, page, tmp_path):
+def test_page_layout_in_a_browser(walk, page):
     """No heading numbered twice, no display equation cut off at the column's edge (it fits,
-    or it scrolls), one search box."""
-    seen = probe(server, page, tmp_path / "profile")
+    or it scrolls with a scrollbar that is always drawn), one search box (at 1280 px)."""
+    seen = walk[(page, 1280)]
     twice = [h for h in seen["headings"] if DOUBLE_NUMBER.match(h)]
     assert not twice, f"{page}: headings numbered twice: {twice}"
     cut = [e for e in seen["equations"] if not e["ok"]]
@@ -294,6 +170,10 @@ ALL_PAGES = (["book/intro.html"]
              + [p for a in CHAPTERS for p in (f"book/{a}.html", f"book/exercises/{a}.html")]
              + ["book/instructor-guide.html"])
 WIDTHS = sorted(browser.WIDTHS, reverse=True)
+#: the pages that get every phone rule of axe-core at 390 px (one of each template, and the
+#: chapter with the most display maths); the others get the rules their content decides
+PHONE_SAMPLE = {"book/intro.html", f"book/{CHAPTERS[0]}.html", f"book/exercises/{CHAPTERS[0]}.html",
+                "book/10-actor-critic.html", "book/instructor-guide.html"}
 #: alt text that is a file's path or name ("../_images/3f2a...png"), not a description
 PATH_LIKE = re.compile(r"\.(png|svg|jpe?g|gif)$|_images/|^\.\.?/|^[0-9a-f]{20,}")
 
@@ -314,7 +194,8 @@ def walk(site, student_bundle, artifacts):
     shots.mkdir(exist_ok=True)
     t0 = time.perf_counter()
     results = browser.walk_site(site["html"], ALL_PAGES, shots=shots,
-                                shot_pages={f"book/{a}.html" for a in CHAPTERS})
+                                shot_pages={f"book/{a}.html" for a in CHAPTERS},
+                                phone_sample=PHONE_SAMPLE)
     numbers = browser.summary(results, site["html"], student_bundle)
     numbers["seconds"] = round(time.perf_counter() - t0, 1)
     (artifacts / "site-walk.json").write_text(json.dumps(numbers, indent=1))
