@@ -15,13 +15,13 @@ import csv
 import json
 import os
 import secrets
-import shutil
 import subprocess
 import sys
 import time
 import urllib.request
 from pathlib import Path
 
+import browser as devtools
 import pytest
 from conftest import make_workspace
 from pgserver import free_port
@@ -39,42 +39,6 @@ def _wait_http(url: str, timeout: float) -> bytes:
         except OSError:
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.5)
-
-
-class DevTools:
-    """The smallest Chrome DevTools Protocol client: one page, request/response."""
-
-    def __init__(self, ws_url: str):
-        import websocket
-
-        self.ws = websocket.create_connection(ws_url, timeout=120, suppress_origin=True)
-        self.n = 0
-
-    def call(self, method: str, **params):
-        self.n += 1
-        self.ws.send(json.dumps({"id": self.n, "method": method, "params": params}))
-        while True:
-            msg = json.loads(self.ws.recv())
-            if msg.get("id") == self.n:
-                if "error" in msg:
-                    raise RuntimeError(f"{method}: {msg['error']}")
-                return msg.get("result", {})
-
-    def eval(self, expression: str):
-        res = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
-        if "exceptionDetails" in res:
-            raise RuntimeError(f"{expression}: {res['exceptionDetails']}")
-        return res["result"].get("value")
-
-    def wait_for(self, expression: str, timeout: float = 90):
-        deadline = time.monotonic() + timeout
-        while True:
-            value = self.eval(expression)
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"never true in the page: {expression}")
             time.sleep(0.5)
 
 
@@ -131,39 +95,18 @@ def formgrader(graded_pg, tmp_path_factory):
 
 @pytest.fixture
 def browser(tmp_path):
-    exe = shutil.which("chromium") or shutil.which("chromium-browser")
-    if exe is None:
+    """One headless Chromium tab over the DevTools protocol (tests/browser.py)."""
+    if devtools.chromium() is None:
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail("chromium is not installed (.ci/run installs it)")
         pytest.skip("chromium is not installed (apt-get install chromium; .ci/run does)")
-    profile = tmp_path / "profile"
-    proc = subprocess.Popen(
-        [exe, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0",
-         f"--user-data-dir={profile}", "--window-size=1280,2000", "about:blank"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    tab = devtools.Browser(tmp_path / "profile")
     try:
-        active = profile / "DevToolsActivePort"
-        deadline = time.monotonic() + 60
-        while not (active.exists() and active.read_text().strip()):
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("chromium did not open its DevTools port")
-            time.sleep(0.2)
-        port = int(active.read_text().split()[0])
-        targets = json.loads(_wait_http(f"http://127.0.0.1:{port}/json/list", 30))
-        page = next(t for t in targets if t.get("type") == "page")
-        tools = DevTools(page["webSocketDebuggerUrl"])
-        tools.call("Page.enable")
-        tools.call("Runtime.enable")
-        yield tools
-        tools.ws.close()
+        tab.send("Emulation.setDeviceMetricsOverride", width=1280, height=2000,
+                 deviceScaleFactor=1, mobile=False)
+        yield tab
     finally:
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        tab.close()
 
 
 def test_formgrader_shows_scores_and_saves_a_manual_grade(formgrader, browser, artifacts):
@@ -184,14 +127,14 @@ def test_formgrader_shows_scores_and_saves_a_manual_grade(formgrader, browser, a
 
     base, token = formgrader["base"], formgrader["token"]
     page = f"{base}/formgrader/submissions/{sub_id}/?token={token}"
-    browser.call("Page.navigate", url=page)
+    browser.send("Page.navigate", url=page)
     # the page renders the autograded notebook with one score input per graded cell
     ids = json.loads(browser.wait_for(
         "(() => { if (document.readyState !== 'complete') return ''; "
         "const s = [...document.querySelectorAll('input.score')];"
         " return s.length && JSON.stringify(s.map(e => e.id)); })()"))
     assert sorted(ids) == sorted(auto)
-    shot = browser.call("Page.captureScreenshot", format="png")["data"]
+    shot = browser.send("Page.captureScreenshot", format="png")["data"]
     (artifacts / "formgrader-submission.png").write_bytes(base64.b64decode(shot))
     # The page's script fills those inputs from the formgrader API only after MathJax has
     # loaded, from a CDN, which this offline machine cannot reach; so the scores and the
