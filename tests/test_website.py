@@ -16,6 +16,7 @@ import re
 import shutil
 import subprocess
 import time
+from pathlib import Path
 
 import browser
 import nbformat
@@ -50,8 +51,19 @@ def site(tmp_path_factory, artifacts):
     build_book(root, quiet=True)
     cached = time.perf_counter() - t0
     (artifacts / "book-build-times.txt").write_text(
-        f"clean build: {clean:.1f} s\ncached rebuild: {cached:.1f} s\n")
+        f"clean build: {clean:.1f} s\ncached rebuild: {cached:.1f} s\n"
+        + "".join(f"{page}: executed in {sec:.1f} s\n" for page, sec in page_seconds(root)))
     return {"root": root, "html": html, "clean": clean, "cached": cached}
+
+
+def page_seconds(root) -> list[tuple[str, float]]:
+    """(page, seconds its code took at build), from jupyter-cache's records (the wall-clock
+    time of the kernel, which a loaded machine inflates: a record, not a test)."""
+    from jupyter_cache import get_cache
+
+    cache = get_cache(root / "_build" / ".jupyter_cache")
+    return sorted((Path(r.uri).name, float(r.data.get("execution_seconds") or 0.0))
+                  for r in cache.list_cache_records())
 
 
 def test_book_builds_with_every_chapter(site):
