@@ -253,6 +253,16 @@ WRONG = [
      _double_q().replace("target = r if done else ", "target = ")),
     ("double_q_update", "copies keep an integer table's dtype",
      _double_q().replace("np.array(Q1, dtype=float)", "np.array(Q1)")),
+    # -- issue 22: flags the statement allows, the caller's tables left alone -----------------
+    ("q_update", "updates the caller's Q in place (np.asarray does not copy a float array)",
+     _q_update().replace("np.array(Q, dtype=float)", "np.asarray(Q, dtype=float)")),
+    ("q_update", "done tested with `is True` (np.bool_ and 1 bootstrap)",
+     _q_update(sample="r if done is True else r + gamma * Q[s2].max()")),
+    ("double_q_update", "updates the caller's tables in place (np.asarray does not copy)",
+     _double_q().replace("np.array(Q1, dtype=float)", "np.asarray(Q1, dtype=float)")
+     .replace("np.array(Q2, dtype=float)", "np.asarray(Q2, dtype=float)")),
+    ("double_q_update", "done tested with `is True` (np.bool_ and 1 bootstrap)",
+     _double_q().replace("target = r if done else ", "target = r if done is True else ")),
     ("answer_on_policy", "Q-learning", 'answer_on_policy = "a"\n'),
     ("answer_on_policy", "both", 'answer_on_policy = "c"\n'),
     ("answer_on_policy", "neither", 'answer_on_policy = "d"\n'),
@@ -324,8 +334,33 @@ def double_q_update(Q1, Q2, s, a, r, s2, done, alpha, gamma, update_first):
     return A, B
 '''))
 
+CORRECT.append(("q_update", "a float64 copy by astype, the flag through bool()", '''\
+def q_update(Q, s, a, r, s2, done, alpha, gamma):
+    new = np.asarray(Q).astype(np.float64)          # astype always copies
+    bootstrap = 0.0 if bool(done) else gamma * max(new[s2])
+    new[s, a] = new[s, a] + alpha * (r + bootstrap - new[s, a])
+    return new
+'''))
+CORRECT.append(("double_q_update", "the flag as a 0/1 factor, tables copied by np.copy", '''\
+def double_q_update(Q1, Q2, s, a, r, s2, done, alpha, gamma, update_first):
+    Q1, Q2 = np.copy(Q1).astype(float), np.copy(Q2).astype(float)
+    if not update_first:
+        Q2, Q1 = double_q_update(Q2, Q1, s, a, r, s2, done, alpha, gamma, True)
+        return Q1, Q2
+    live = 1.0 - float(done)
+    target = r + live * gamma * Q2[s2, np.argmax(Q1[s2])]
+    Q1[s, a] += alpha * (target - Q1[s, a])
+    return Q1, Q2
+'''))
+
 #: what the feedback of a WRONG entry (by label) must and must not say
 FEEDBACK = [
+    ("updates the caller's Q in place (np.asarray does not copy a float array)",
+     ["the caller's Q after the call", "np.asarray(Q, dtype=float) does not"], []),
+    ("done tested with `is True` (np.bool_ and 1 bootstrap)",
+     ["test it with `if done:`, not `done is True`"], []),
+    ("updates the caller's tables in place (np.asarray does not copy)",
+     ["the caller's Q1 after the call"], []),
     ("truncation treated as termination (no bootstrap at the time limit)",
      ["a step cut by the time limit (truncated) is not terminal"], []),
     ("both", ["answer_on_policy = 'c' is not the right choice"], ["The right choice"]),

@@ -279,6 +279,25 @@ def q_lambda(env, n_episodes, gamma, lam, alpha, epsilon, rng):
 ]
 
 #: correct answers written differently from the solution: they must get full marks
+# -- issue 22: flags the statement allows, the caller's arrays left alone ---------------------
+WRONG += [
+    ("trace_update", "decays the caller's traces in place (np.asarray does not copy)",
+     '''def trace_update(e, s, a, gamma, lam, kind="accumulating"):
+    e = np.asarray(e, dtype=float)
+    e *= gamma * lam
+    if kind == "accumulating":
+        e[s, a] += 1.0
+    else:
+        e[s, a] = 1.0
+    return e
+'''),
+    ("watkins_step", "updates the caller's Q and e in place (np.asarray does not copy)",
+     _watkins().replace("np.array(Q, dtype=float)", "np.asarray(Q, dtype=float)")
+     .replace("np.array(e, dtype=float)", "np.asarray(e, dtype=float)")),
+    ("watkins_step", "done tested with `is True` (np.bool_ and 1 bootstrap)",
+     _watkins().replace("    if done:\n", "    if done is True:\n")),
+]
+
 CORRECT = [
     ("lambda_return", "the forward view: the weighted n-step returns", '''def lambda_return(rewards, values, gamma, lam):
     r = np.asarray(rewards, dtype=float)
@@ -333,7 +352,38 @@ CORRECT = [
 ]
 
 #: what the feedback of a WRONG entry (by label) must and must not say
+CORRECT += [
+    ("trace_update", "a dict of kinds, a new array by multiplication", '''\
+def trace_update(e, s, a, gamma, lam, kind="accumulating"):
+    new = gamma * lam * np.asarray(e, dtype=float)      # a new array: e is not touched
+    mark = {"accumulating": new[s, a] + 1.0, "replacing": 1.0}
+    if kind not in mark:
+        raise ValueError(f"unknown kind {kind!r}")
+    new[s, a] = mark[kind]
+    return new
+'''),
+    ("watkins_step", "the flag through bool(), traces rebuilt by np.where", '''\
+def watkins_step(Q, e, s, a, r, s2, a2, done, alpha, gamma, lam):
+    Q = np.asarray(Q, dtype=float).copy()
+    e = np.asarray(e, dtype=float).copy()
+    terminal = bool(done)
+    boot = 0.0 if terminal else gamma * np.max(Q[s2])
+    greedy = terminal or np.isclose(Q[s2, a2], np.max(Q[s2]), rtol=0.0, atol=0.0)
+    delta = r + boot - Q[s, a]
+    e[s, a] = e[s, a] + 1.0
+    Q = Q + alpha * delta * e
+    e = np.where(greedy, gamma * lam * e, 0.0)
+    return Q, e
+'''),
+]
+
 FEEDBACK = [
+    ("decays the caller's traces in place (np.asarray does not copy)",
+     ["the caller's e after the call", "np.asarray(e, dtype=float) does not"], []),
+    ("updates the caller's Q and e in place (np.asarray does not copy)",
+     ["the caller's Q after the call"], []),
+    ("done tested with `is True` (np.bool_ and 1 bootstrap)",
+     ["test it with `if done:`, not `done is True`"], []),
     ("replacing written as max(decayed trace, 1)", ["not max(., 1)"], []),
     ("computation", ["answer_cut = 'a' is not the right choice"], ["The right choice"]),
 ]
