@@ -169,6 +169,15 @@ def path_probability(P, start, actions, goal):
 '''),
 ]
 
+CORRECT.append(("discounted_return", "weights by np.cumprod, the empty episode apart", '''\
+def discounted_return(rewards, gamma):
+    r = np.asarray(rewards, dtype=float)
+    if r.size == 0:
+        return 0.0
+    weights = np.cumprod(np.concatenate([[1.0], np.full(r.size - 1, float(gamma))]))
+    return float(weights @ r)
+'''))
+
 #: what the feedback of a WRONG entry (by label) must and must not say
 FEEDBACK = [
     ("recursion without an empty base case",
