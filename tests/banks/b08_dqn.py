@@ -197,6 +197,12 @@ WRONG = [
                     "self.reward[idx], self.next_obs[idx], self.terminated[idx]")),
     ("replay_buffer", "always the most recent transitions, not a random minibatch",
      _buffer(sample_idx="(self.pos - 1 - np.arange(batch_size)) % self.size")),
+    # issue 22: the statement prescribes idx = rng.integers(size, size=B); uniform draws made
+    # otherwise passed the old chi-square test
+    ("replay_buffer", "indices from rng.random (uniform, not the statement's draws)",
+     _buffer(sample_idx="np.floor(rng.random(batch_size) * self.size).astype(int)")),
+    ("replay_buffer", "without replacement: a shuffled order repeated to the batch size",
+     _buffer(sample_idx="np.resize(rng.permutation(self.size), batch_size)")),
     # -- dqn_targets ------------------------------------------------------------------------
     ("dqn_targets", "missing done mask (bootstraps from terminal states)",
      _targets("reward + gamma * next_q_target.max(dim=1).values")),
@@ -275,9 +281,32 @@ WRONG = [
     ("answer_replay", "overestimation", 'answer_replay = "d"\n'),
 ]
 
+#: correct answers written differently from the solution: they must get full marks
+CORRECT = [
+    ("replay_buffer", "a deque, oldest first, one index at a time", '''import collections
+class ReplayBuffer:
+    def __init__(self, capacity, obs_dim):
+        self.memory = collections.deque(maxlen=capacity)
+
+    def add(self, obs, action, reward, next_obs, terminated):
+        self.memory.append((np.array(obs, dtype=float), int(action), float(reward),
+                            np.array(next_obs, dtype=float), float(terminated)))
+
+    def sample(self, batch_size, rng):
+        picks = [self.memory[int(rng.integers(len(self.memory)))] for _ in range(batch_size)]
+        obs, act, rew, nxt, term = zip(*picks)
+        return np.stack(obs), np.array(act), np.array(rew), np.stack(nxt), np.array(term)
+
+    def __len__(self):
+        return len(self.memory)
+'''),
+]
+
 #: what the feedback of a WRONG entry (by label) must and must not say: every hint of the test
 #: cells, fed its mistake
 FEEDBACK = [
+    ("indices from rng.random (uniform, not the statement's draws)",
+     ["are not the statement's draws", "idx = rng.integers(len(buffer), size=B)"], []),
     ("no FIFO: a full buffer stops storing", ["FIFO: the oldest is overwritten"], []),
     ("samples the whole capacity, empty slots included", ["draw among the filled slots only"],
      []),
@@ -285,7 +314,7 @@ FEEDBACK = [
     ("each field drawn with its own indices (transitions torn apart)",
      ["Store the five fields of a transition in the same slot"], []),
     ("always the most recent transitions, not a random minibatch",
-     ["Draw every slot with the same probability"], []),
+     ["are not the statement's draws"], []),
     ("missing done mask (bootstraps from terminal states)",
      ["a terminal transition's target is its reward alone"], []),
     ("done mask inverted", ["the mask is inverted"], []),
