@@ -333,6 +333,7 @@ FEEDBACK = [
      []),
     ("N not counted", ["Add 1 to N of every edge of the path"], []),
     ("exponent tau instead of 1 / tau", ["the exponent is 1 / tau, not tau"], []),
+    ("not normalised", ["normalise: the probabilities must sum to 1 (divide the weights"], []),
     ("tau = 0 picks the first most visited move only",
      ["the most visited moves, not the first of them"], []),
     ("summed over the batch", ["average the first two terms over the batch (mean)"], []),
