@@ -162,7 +162,7 @@ WRONG = [
 '''),
     # -- reinforce_update -------------------------------------------------------------------
     ("reinforce_update", "G accumulated forwards (the Aguzzi deck's loop)", _update(_FORWARD)),
-    ("reinforce_update", "no gamma^t", _update(weights="G")),
+    ("reinforce_update", "no gamma^t in the update", _update(weights="G")),
     ("reinforce_update", "the whole return zeta_0 at every step",
      _update(weights="gamma ** np.arange(T) * G[0]")),
     ("reinforce_update", "gradient descent (minus sign)",
@@ -251,6 +251,7 @@ FEEDBACK = [
     ("the sign reversed", ["the features of the action taken minus their average"], []),
     ("the whole return zeta_0 at every step", ["use the return-to-go zeta_t"], []),
     ("no gamma^t (biased when gamma < 1)", ["Is each step weighted by gamma^t"], []),
+    ("no gamma^t in the update", ["each step's term is weighted by gamma^t"], []),
     ("baseline ignored", ["Is (zeta_t - b) used at every step?"], []),
     ("softmax without subtracting the max (nan for large preferences)",
      ["preferences up to 3000"], []),
