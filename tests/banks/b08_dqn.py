@@ -305,6 +305,9 @@ class ReplayBuffer:
 #: what the feedback of a WRONG entry (by label) must and must not say: every hint of the test
 #: cells, fed its mistake
 FEEDBACK = [
+    ("tau on the wrong side", ["tau weighs the online network"], []),
+    ("rebinds the name (target_net = q_net) and changes nothing",
+     ["the update must change target_net's own parameters in place"], []),
     ("indices from rng.random (uniform, not the statement's draws)",
      ["are not the statement's draws", "idx = rng.integers(len(buffer), size=B)"], []),
     ("no FIFO: a full buffer stops storing", ["FIFO: the oldest is overwritten"], []),
