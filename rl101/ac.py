@@ -56,16 +56,17 @@ import torch
 from torch import nn
 
 from rl101 import _checks
-from rl101._deep import sample_categorical, value_loss
-from rl101.dqn import (
+from rl101._deep import (
     HISTORY_DTYPE,
     check_env,
     check_non_negative_int,
     evaluate,
     observation_encoder,
     polyak_update,
+    sample_categorical,
     torch_generator,
     torch_threads,
+    value_loss,
 )
 
 __all__ = [

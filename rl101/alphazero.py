@@ -667,7 +667,7 @@ def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
     while training (restored after; ``None``: unchanged). Returns :class:`Trained`.
     """
     from rl101 import _checks
-    from rl101.dqn import torch_threads
+    from rl101._deep import torch_threads
 
     _checks.check_rng(rng, "train")
     for name in ("n_iterations", "games_per_iteration", "n_simulations", "hidden",

@@ -36,8 +36,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -46,6 +45,26 @@ import torch
 from torch import nn
 
 from rl101 import _checks
+
+# the shared layer of the deep learners (moved from this module; re-exported here, where the
+# notebooks, pages and tests import them)
+from rl101._deep import (  # noqa: F401
+    HISTORY_DTYPE,
+    Batch,
+    OneHot,
+    QNetwork,
+    ReplayBuffer,
+    check_env,
+    check_non_negative_int,
+    evaluate,
+    hard_update,
+    observation_encoder,
+    polyak_update,
+    q_values,
+    torch_generator,
+    torch_threads,
+)
+from rl101._deep import adam as _adam
 from rl101.schedules import LinearDecay, Schedule, as_schedule
 
 __all__ = [
@@ -70,201 +89,6 @@ __all__ = [
     "torch_generator",
     "torch_threads",
 ]
-
-#: One row per episode: undiscounted return, length, whether it ended in a terminal state
-#: (``False`` when a time limit cut it), and the global step count at which it ended.
-HISTORY_DTYPE = np.dtype([("return", np.float64), ("length", np.int64), ("terminated", bool),
-                          ("step", np.int64)])
-
-
-# -------------------------------------------------------------------------------------------
-# threads and seeding
-# -------------------------------------------------------------------------------------------
-@contextmanager
-def torch_threads(n: int | None = 1) -> Iterator[None]:
-    """Run the body with ``torch.set_num_threads(n)``, then restore the previous value.
-
-    Small networks on a shared CPU train faster on one thread than on several (the threads'
-    synchronisation costs more than they save), and one thread makes runs reproducible.
-    ``n=None`` leaves the setting alone.
-    """
-    if n is None:
-        yield
-        return
-    before = torch.get_num_threads()
-    torch.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def torch_generator(rng: np.random.Generator) -> torch.Generator:
-    """A torch generator seeded from ``rng`` (never the global ``torch.manual_seed``); every
-    torch learner of the course (chapters 8-10) draws its initial weights and minibatches from
-    one."""
-    g = torch.Generator()
-    g.manual_seed(int(rng.integers(2**63)))
-    return g
-
-
-def check_env(env, who: str, *, discrete: bool) -> None:
-    """The deep learners' one environment check (the error rule of :mod:`rl101._checks`):
-    not a ``gymnasium.Env``, or an action space of the wrong kind (``Discrete`` when
-    ``discrete``, else ``Box``), is a ``TypeError``."""
-    if not isinstance(env, gym.Env):
-        raise TypeError(f"{who} needs a gymnasium.Env; got {type(env).__name__}")
-    space = env.action_space
-    kind = gym.spaces.Discrete if discrete else gym.spaces.Box
-    if not isinstance(space, kind):
-        raise TypeError(f"{who} needs a {'Discrete' if discrete else 'Box (continuous)'} "
-                        f"action space; got {space}")
-    if discrete and int(space.start) != 0:
-        raise ValueError(f"{who} needs a Discrete action space that starts at 0; got {space}")
-
-
-def check_non_negative_int(n, name: str, who: str | None = None) -> int:
-    """A count that may be 0 (``learning_starts``): an integer (TypeError) >= 0 (ValueError)."""
-    if not _checks.is_int(n):
-        raise TypeError(f"{who + ': ' if who else ''}{name} must be a non-negative integer; "
-                        f"got {n!r}")
-    if n < 0:
-        raise ValueError(f"{who + ': ' if who else ''}{name} must be a non-negative integer; "
-                         f"got {n!r}")
-    return int(n)
-
-
-# -------------------------------------------------------------------------------------------
-# the network
-# -------------------------------------------------------------------------------------------
-class QNetwork(nn.Module):
-    r"""An MLP with two hidden layers: observation (..., obs_dim) -> action values (..., A).
-
-    .. math:: Q(x, \cdot\,; \theta) = W_3\, \mathrm{relu}(W_2\, \mathrm{relu}(W_1 x + b_1)
-              + b_2) + b_3
-
-    One output per action, so that :math:`\max_a Q(x, a)` costs one forward pass (Mnih et
-    al., 2015). ``hidden`` is the width of both hidden layers (an int) or a pair of widths.
-    Weights are drawn as PyTorch's default for ``nn.Linear`` (uniform in
-    :math:`\pm 1/\sqrt{\text{fan-in}}`), but from ``generator`` (a ``torch.Generator``), so
-    that the same seed builds the same network.
-    """
-
-    def __init__(self, obs_dim: int, n_actions: int, hidden: int | tuple[int, int] = 64, *,
-                 generator: torch.Generator | None = None, dtype=torch.float32) -> None:
-        super().__init__()
-        h1, h2 = (hidden, hidden) if np.ndim(hidden) == 0 else tuple(hidden)
-        for name, v in (("obs_dim", obs_dim), ("n_actions", n_actions), ("hidden", h1),
-                        ("hidden", h2)):
-            _checks.check_positive_int(v, name)
-        self.obs_dim, self.n_actions = int(obs_dim), int(n_actions)
-        # nn.Linear draws its default weights from torch's global generator: build the layers
-        # inside fork_rng (the global state is restored), then draw ours from `generator`
-        with torch.random.fork_rng(devices=[]):
-            self.net = nn.Sequential(
-                nn.Linear(obs_dim, h1, dtype=dtype), nn.ReLU(),
-                nn.Linear(h1, h2, dtype=dtype), nn.ReLU(),
-                nn.Linear(h2, n_actions, dtype=dtype),
-            )
-        with torch.no_grad():
-            for layer in self.net:
-                if isinstance(layer, nn.Linear):
-                    bound = 1.0 / float(np.sqrt(layer.in_features))
-                    for p in (layer.weight, layer.bias):
-                        p.copy_(torch.rand(p.shape, generator=generator, dtype=dtype)
-                                * (2 * bound) - bound)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """(..., obs_dim) -> (..., n_actions)."""
-        return self.net(obs)
-
-
-def q_values(q_net: nn.Module, obs) -> np.ndarray:
-    """The action values of one observation (obs_dim,) -> (A,), or a batch (B, obs_dim) ->
-    (B, A), as a float64 numpy array (no gradient)."""
-    p = next(q_net.parameters())
-    with torch.no_grad():
-        x = torch.as_tensor(np.asarray(obs), dtype=p.dtype)
-        return q_net(x).double().numpy()
-
-
-# -------------------------------------------------------------------------------------------
-# replay memories
-# -------------------------------------------------------------------------------------------
-class Batch(NamedTuple):
-    """A minibatch of ``B`` transitions, numpy arrays.
-
-    ``obs`` (B, obs_dim) float32, ``action`` (B,) int64, ``reward`` (B,) float32,
-    ``next_obs`` (B, obs_dim) float32, ``terminated`` (B,) float32 (1.0 where the next
-    state is terminal: no bootstrap), ``index`` (B,) int64 (the slots sampled) and ``weight``
-    (B,) float32 (importance weights; all ones for uniform replay).
-    """
-
-    obs: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_obs: np.ndarray
-    terminated: np.ndarray
-    index: np.ndarray
-    weight: np.ndarray
-
-
-class ReplayBuffer:
-    r"""A replay memory :math:`\mathcal{D}` of capacity :math:`N` (Lin, 1992; Mnih et al.).
-
-    :meth:`add` stores :math:`(x, a, r, x', \text{terminated})` in a circular array: once
-    ``capacity`` transitions are stored, the oldest is overwritten (FIFO). :meth:`sample`
-    draws ``batch_size`` slots uniformly, with replacement, among the **filled** ones, from
-    ``rng``. Sampling at random breaks the correlation of consecutive transitions (the fourth
-    deck: "the samples are not independent") and reuses each one many times.
-
-    Shapes: ``obs`` and ``next_obs`` (obs_dim,); ``action`` int; ``reward`` float;
-    ``terminated`` bool (a truncated step is stored with ``terminated=False``: it bootstraps).
-    """
-
-    def __init__(self, capacity: int, obs_dim: int) -> None:
-        self.capacity = _checks.check_positive_int(capacity, "capacity")
-        self.obs_dim = _checks.check_positive_int(obs_dim, "obs_dim")
-        self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.action = np.zeros(self.capacity, dtype=np.int64)
-        self.reward = np.zeros(self.capacity, dtype=np.float32)
-        self.terminated = np.zeros(self.capacity, dtype=np.float32)
-        self.pos = 0          # the slot that the next transition goes to
-        self.size = 0         # the number of filled slots
-
-    def __len__(self) -> int:
-        return self.size
-
-    def add(self, obs, action: int, reward: float, next_obs, terminated: bool) -> int:
-        """Store one transition; returns the slot it went to."""
-        i = self.pos
-        self.obs[i] = np.asarray(obs, dtype=np.float32).reshape(self.obs_dim)
-        self.next_obs[i] = np.asarray(next_obs, dtype=np.float32).reshape(self.obs_dim)
-        self.action[i] = int(action)
-        self.reward[i] = float(reward)
-        self.terminated[i] = float(bool(terminated))
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-        return i
-
-    def _batch(self, idx: np.ndarray, weight: np.ndarray | None = None) -> Batch:
-        w = np.ones(len(idx), dtype=np.float32) if weight is None else weight.astype(np.float32)
-        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx],
-                     self.terminated[idx], idx, w)
-
-    def _check_sample(self, batch_size: int, rng) -> int:
-        _checks.check_rng(rng, "ReplayBuffer.sample")
-        n = _checks.check_positive_int(batch_size, "batch_size")
-        if self.size == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
-        return n
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        """``batch_size`` transitions drawn uniformly (with replacement) among the filled
-        slots."""
-        n = self._check_sample(batch_size, rng)
-        return self._batch(rng.integers(self.size, size=n))
 
 
 class PrioritizedReplayBuffer(ReplayBuffer):
@@ -448,67 +272,6 @@ def regression_loss(q_taken: torch.Tensor, y: torch.Tensor, *, loss: str = "hube
     return per_sample.mean()
 
 
-def hard_update(target_net: nn.Module, q_net: nn.Module) -> None:
-    r"""Every C steps, :math:`\theta^- \leftarrow \theta`: copy the **values** of ``q_net``'s
-    parameters into ``target_net`` (not an alias: later updates of ``q_net`` leave the target
-    unchanged)."""
-    with torch.no_grad():
-        for t, p in zip(target_net.parameters(), q_net.parameters(), strict=True):
-            t.copy_(p)
-
-
-def polyak_update(target_net: nn.Module, q_net: nn.Module, tau: float) -> None:
-    r"""A soft update, :math:`\theta^- \leftarrow \tau\, \theta + (1 - \tau)\, \theta^-`
-    (Lillicrap et al., 2016); ``tau = 1`` is :func:`hard_update`."""
-    tau = _checks.check_unit(tau, "tau")
-    with torch.no_grad():
-        for t, p in zip(target_net.parameters(), q_net.parameters(), strict=True):
-            t.mul_(1.0 - tau).add_(p, alpha=tau)
-
-
-# -------------------------------------------------------------------------------------------
-# observations
-# -------------------------------------------------------------------------------------------
-class OneHot(gym.ObservationWrapper):
-    """A ``Discrete(n)`` observation ``s`` as the one-hot vector ``e_s`` (n,), float32.
-
-    With one-hot inputs a linear network is a table; an MLP on them can still represent any
-    table, so :func:`dqn` on a gridworld or FrozenLake can be checked against value iteration.
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        if not isinstance(env.observation_space, gym.spaces.Discrete):
-            raise ValueError(f"OneHot needs a Discrete observation space; got "
-                             f"{env.observation_space}")
-        self.n = int(env.observation_space.n)
-        self.start = int(env.observation_space.start)
-        self.observation_space = gym.spaces.Box(0.0, 1.0, (self.n,), dtype=np.float32)
-
-    def observation(self, observation) -> np.ndarray:
-        """``e_{s - start}``: a ``Discrete(n, start=k)`` space's first state is slot 0."""
-        x = np.zeros(self.n, dtype=np.float32)
-        x[int(observation) - self.start] = 1.0
-        return x
-
-
-def observation_encoder(space) -> tuple[Callable[[Any], np.ndarray], int]:
-    """obs -> float32 vector, and its length, for a Box (flattened) or a Discrete space (one-hot);
-    shared by the DQN, policy-gradient and actor-critic learners."""
-    if isinstance(space, gym.spaces.Discrete):
-        n, start = int(space.n), int(space.start)
-
-        def one_hot(obs):
-            x = np.zeros(n, dtype=np.float32)
-            x[int(obs) - start] = 1.0
-            return x
-        return one_hot, n
-    if isinstance(space, gym.spaces.Box):
-        dim = int(np.prod(space.shape))
-        return (lambda obs: np.asarray(obs, dtype=np.float32).reshape(dim)), dim
-    raise TypeError(f"the deep learners need a Box or Discrete observation space; got {space}")
-
-
 # -------------------------------------------------------------------------------------------
 # the result
 # -------------------------------------------------------------------------------------------
@@ -543,34 +306,6 @@ class Trained(NamedTuple):
         """For a ``Discrete`` observation space: ``(Q (S, A), pi (S,))`` over all states."""
         Q = q_values(self.q_net, np.stack([self.encode(s) for s in range(n_states)]))
         return Q, Q.argmax(axis=1)
-
-
-# -------------------------------------------------------------------------------------------
-# evaluation
-# -------------------------------------------------------------------------------------------
-def evaluate(env: gym.Env, act: Callable[[Any], int], *, n_episodes: int = 10,
-             seed: int | None = None, max_steps: int = 100_000) -> np.ndarray:
-    """The undiscounted returns (n_episodes,) of the policy ``act`` (obs -> action) on
-    ``env``; the first reset is seeded with ``seed``."""
-    out = np.zeros(_checks.check_positive_int(n_episodes, "n_episodes"))
-    for k in range(len(out)):
-        obs, _ = env.reset(seed=seed if k == 0 else None)
-        for _ in range(max_steps):
-            obs, r, term, trunc, _ = env.step(act(obs))
-            out[k] += float(r)
-            if term or trunc:
-                break
-    return out
-
-
-def _adam(params, lr: float) -> torch.optim.Adam:
-    """Adam; its fused CPU kernel where this torch has one (the same update, about 20 % less
-    time per gradient step on the small networks of the course)."""
-    params = list(params)
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr)
 
 
 # -------------------------------------------------------------------------------------------

@@ -54,14 +54,15 @@ import numpy as np
 import torch
 
 from rl101 import _checks
-from rl101._deep import sample_categorical, value_loss
-from rl101.dqn import (
+from rl101._deep import (
     HISTORY_DTYPE,
     QNetwork,
     check_env,
     observation_encoder,
+    sample_categorical,
     torch_generator,
     torch_threads,
+    value_loss,
 )
 
 __all__ = [
