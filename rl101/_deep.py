@@ -33,9 +33,12 @@ import torch
 from torch import nn
 
 from rl101 import _checks
+from rl101._units import OneHot as _OneHotCode
+from rl101._units import sample_index
 
 __all__ = [
     "HISTORY_DTYPE",
+    "MLP",
     "Batch",
     "OneHot",
     "QNetwork",
@@ -45,6 +48,7 @@ __all__ = [
     "check_non_negative_int",
     "evaluate",
     "hard_update",
+    "init_linear_",
     "observation_encoder",
     "polyak_update",
     "q_values",
@@ -120,7 +124,69 @@ def check_non_negative_int(n, name: str, who: str | None = None) -> int:
 # -------------------------------------------------------------------------------------------
 # the network
 # -------------------------------------------------------------------------------------------
-class QNetwork(nn.Module):
+def init_linear_(module: nn.Module, generator: torch.Generator | None, *,
+                 orthogonal: bool = False, out_gain: float = 1.0) -> None:
+    r"""Draw the weights of every ``nn.Linear`` of ``module`` (in ``module.modules()`` order)
+    from ``generator``, in place; the one weight initialisation of the deep learners.
+
+    ``orthogonal=False``: PyTorch's default for ``nn.Linear``, weight then bias uniform in
+    :math:`\pm 1/\sqrt{\text{fan-in}}` (drawn in the parameter's dtype);
+    ``orthogonal=True``: orthogonal weights with gain :math:`\sqrt 2` in every layer but the
+    last, ``out_gain`` in the last one, zero biases (the PPO implementations' detail: 0.01 for
+    the policy's logits so that the first policy is near uniform, 1 for the value; Huang et
+    al., 2022, detail 2).
+    """
+    layers = [m for m in module.modules() if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for i, layer in enumerate(layers):
+            if orthogonal:
+                gain = float(out_gain) if i == len(layers) - 1 else float(np.sqrt(2.0))
+                nn.init.orthogonal_(layer.weight, gain=gain, generator=generator)
+                layer.bias.zero_()
+            else:
+                bound = 1.0 / float(np.sqrt(layer.in_features))
+                for p in (layer.weight, layer.bias):
+                    p.copy_(torch.rand(p.shape, generator=generator, dtype=p.dtype)
+                            * (2 * bound) - bound)
+
+
+_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+class MLP(nn.Module):
+    r"""The seeded MLP of the deep learners: ``in_dim -> h1 -> h2 -> out_dim`` (two hidden
+    layers, ``tanh`` or ``relu``), its weights drawn from ``generator`` by
+    :func:`init_linear_` (``orthogonal``, ``out_gain`` as there), so that the same seed builds
+    the same network. ``hidden``: the width of both hidden layers (an int) or a pair.
+    Shapes: (..., in_dim) -> (..., out_dim).
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, hidden: int | tuple[int, int] = 64, *,
+                 activation: str = "tanh", orthogonal: bool = True, out_gain: float = 1.0,
+                 generator: torch.Generator | None = None, dtype=torch.float32,
+                 names: tuple[str, str] = ("in_dim", "out_dim")) -> None:
+        super().__init__()
+        h1, h2 = (hidden, hidden) if np.ndim(hidden) == 0 else tuple(hidden)
+        for name, v in ((names[0], in_dim), (names[1], out_dim), ("hidden", h1),
+                        ("hidden", h2)):
+            _checks.check_positive_int(v, name)
+        act = _ACTIVATIONS[_checks.check_kind(activation, tuple(_ACTIVATIONS), "activation")]
+        # nn.Linear draws its default weights from torch's global generator: build the layers
+        # inside fork_rng (the global state is restored), then draw ours from `generator`
+        with torch.random.fork_rng(devices=[]):
+            self.net = nn.Sequential(
+                nn.Linear(in_dim, h1, dtype=dtype), act(),
+                nn.Linear(h1, h2, dtype=dtype), act(),
+                nn.Linear(h2, out_dim, dtype=dtype),
+            )
+        init_linear_(self, generator, orthogonal=orthogonal, out_gain=out_gain)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., in_dim) -> (..., out_dim)."""
+        return self.net(x)
+
+
+class QNetwork(MLP):
     r"""An MLP with two hidden layers: observation (..., obs_dim) -> action values (..., A).
 
     .. math:: Q(x, \cdot\,; \theta) = W_3\, \mathrm{relu}(W_2\, \mathrm{relu}(W_1 x + b_1)
@@ -130,32 +196,15 @@ class QNetwork(nn.Module):
     al., 2015). ``hidden`` is the width of both hidden layers (an int) or a pair of widths.
     Weights are drawn as PyTorch's default for ``nn.Linear`` (uniform in
     :math:`\pm 1/\sqrt{\text{fan-in}}`), but from ``generator`` (a ``torch.Generator``), so
-    that the same seed builds the same network.
+    that the same seed builds the same network (:class:`MLP` with ``relu``,
+    ``orthogonal=False``).
     """
 
     def __init__(self, obs_dim: int, n_actions: int, hidden: int | tuple[int, int] = 64, *,
                  generator: torch.Generator | None = None, dtype=torch.float32) -> None:
-        super().__init__()
-        h1, h2 = (hidden, hidden) if np.ndim(hidden) == 0 else tuple(hidden)
-        for name, v in (("obs_dim", obs_dim), ("n_actions", n_actions), ("hidden", h1),
-                        ("hidden", h2)):
-            _checks.check_positive_int(v, name)
+        super().__init__(obs_dim, n_actions, hidden, activation="relu", orthogonal=False,
+                         generator=generator, dtype=dtype, names=("obs_dim", "n_actions"))
         self.obs_dim, self.n_actions = int(obs_dim), int(n_actions)
-        # nn.Linear draws its default weights from torch's global generator: build the layers
-        # inside fork_rng (the global state is restored), then draw ours from `generator`
-        with torch.random.fork_rng(devices=[]):
-            self.net = nn.Sequential(
-                nn.Linear(obs_dim, h1, dtype=dtype), nn.ReLU(),
-                nn.Linear(h1, h2, dtype=dtype), nn.ReLU(),
-                nn.Linear(h2, n_actions, dtype=dtype),
-            )
-        with torch.no_grad():
-            for layer in self.net:
-                if isinstance(layer, nn.Linear):
-                    bound = 1.0 / float(np.sqrt(layer.in_features))
-                    for p in (layer.weight, layer.bias):
-                        p.copy_(torch.rand(p.shape, generator=generator, dtype=dtype)
-                                * (2 * bound) - bound)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., n_actions)."""
@@ -201,16 +250,22 @@ class ReplayBuffer:
     ``rng``. Sampling at random breaks the correlation of consecutive transitions (the fourth
     deck: "the samples are not independent") and reuses each one many times.
 
-    Shapes: ``obs`` and ``next_obs`` (obs_dim,); ``action`` int; ``reward`` float;
+    Shapes: ``obs`` and ``next_obs`` (obs_dim,); ``action`` int (or (act_dim,) floats when
+    ``act_dim`` is given: continuous actions); ``reward`` float;
     ``terminated`` bool (a truncated step is stored with ``terminated=False``: it bootstraps).
     """
 
-    def __init__(self, capacity: int, obs_dim: int) -> None:
+    def __init__(self, capacity: int, obs_dim: int, *, act_dim: int | None = None) -> None:
         self.capacity = _checks.check_positive_int(capacity, "capacity")
         self.obs_dim = _checks.check_positive_int(obs_dim, "obs_dim")
+        # act_dim=None: one integer action per transition (a Discrete space); an int: a
+        # float32 action vector (act_dim,) per transition (a Box space, as for SAC)
+        self.act_dim = None if act_dim is None else _checks.check_positive_int(act_dim,
+                                                                                "act_dim")
         self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.action = np.zeros(self.capacity, dtype=np.int64)
+        self.action = (np.zeros(self.capacity, dtype=np.int64) if act_dim is None else
+                       np.zeros((self.capacity, self.act_dim), dtype=np.float32))
         self.reward = np.zeros(self.capacity, dtype=np.float32)
         self.terminated = np.zeros(self.capacity, dtype=np.float32)
         self.pos = 0          # the slot that the next transition goes to
@@ -224,7 +279,8 @@ class ReplayBuffer:
         i = self.pos
         self.obs[i] = np.asarray(obs, dtype=np.float32).reshape(self.obs_dim)
         self.next_obs[i] = np.asarray(next_obs, dtype=np.float32).reshape(self.obs_dim)
-        self.action[i] = int(action)
+        self.action[i] = int(action) if self.act_dim is None else \
+            np.asarray(action, dtype=np.float32).reshape(self.act_dim)
         self.reward[i] = float(reward)
         self.terminated[i] = float(bool(terminated))
         self.pos = (i + 1) % self.capacity
@@ -275,7 +331,8 @@ def polyak_update(target_net: nn.Module, q_net: nn.Module, tau: float) -> None:
 # observations
 # -------------------------------------------------------------------------------------------
 class OneHot(gym.ObservationWrapper):
-    """A ``Discrete(n)`` observation ``s`` as the one-hot vector ``e_s`` (n,), float32.
+    """A ``Discrete(n)`` observation ``s`` as the one-hot vector ``e_s`` (n,), float32: the
+    environment wrapper of the one encoding :class:`rl101._units.OneHot` (``fa.OneHot``).
 
     With one-hot inputs a linear network is a table; an MLP on them can still represent any
     table, so :func:`dqn` on a gridworld or FrozenLake can be checked against value iteration.
@@ -288,26 +345,20 @@ class OneHot(gym.ObservationWrapper):
                              f"{env.observation_space}")
         self.n = int(env.observation_space.n)
         self.start = int(env.observation_space.start)
+        self.encode = _OneHotCode(self.n, start=self.start, dtype=np.float32)
         self.observation_space = gym.spaces.Box(0.0, 1.0, (self.n,), dtype=np.float32)
 
     def observation(self, observation) -> np.ndarray:
         """``e_{s - start}``: a ``Discrete(n, start=k)`` space's first state is slot 0."""
-        x = np.zeros(self.n, dtype=np.float32)
-        x[int(observation) - self.start] = 1.0
-        return x
+        return self.encode(int(observation))
 
 
 def observation_encoder(space) -> tuple[Callable[[Any], np.ndarray], int]:
     """obs -> float32 vector, and its length, for a Box (flattened) or a Discrete space (one-hot);
     shared by the DQN, policy-gradient and actor-critic learners."""
     if isinstance(space, gym.spaces.Discrete):
-        n, start = int(space.n), int(space.start)
-
-        def one_hot(obs):
-            x = np.zeros(n, dtype=np.float32)
-            x[int(obs) - start] = 1.0
-            return x
-        return one_hot, n
+        code = _OneHotCode(int(space.n), start=int(space.start), dtype=np.float32)
+        return (lambda obs: code(int(obs))), code.n_features
     if isinstance(space, gym.spaces.Box):
         dim = int(np.prod(space.shape))
         return (lambda obs: np.asarray(obs, dtype=np.float32).reshape(dim)), dim
@@ -378,9 +429,7 @@ def value_loss(value: torch.Tensor, target, old_value=None, *,
 
 def sample_categorical(logits: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
     r"""One action per row of ``logits`` (N, A) -> (N,) ints, :math:`a \sim
-    \mathrm{softmax}(h)`, by inverting the CDF with one uniform draw of ``rng`` per row:
-    :math:`a = \#\{k : F_k < u\}`, :math:`F_k = \sum_{b \le k} \pi(b)` (capped at A - 1
-    against rounding)."""
+    \mathrm{softmax}(h)`, by inverting the CDF with one uniform draw of ``rng`` per row
+    (:func:`rl101._units.sample_index`)."""
     p = torch.softmax(logits.detach(), dim=-1).double().numpy()
-    u = rng.random(p.shape[0])[:, None]
-    return np.minimum((np.cumsum(p, axis=1) < u).sum(axis=1), p.shape[1] - 1)
+    return sample_index(p.reshape(-1, p.shape[-1]), rng)

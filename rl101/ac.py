@@ -58,6 +58,8 @@ from torch import nn
 from rl101 import _checks
 from rl101._deep import (
     HISTORY_DTYPE,
+    MLP,
+    ReplayBuffer,
     check_env,
     check_non_negative_int,
     evaluate,
@@ -68,6 +70,7 @@ from rl101._deep import (
     torch_threads,
     value_loss,
 )
+from rl101._units import returns_to_go
 
 __all__ = [
     "HISTORY_DTYPE",
@@ -291,46 +294,6 @@ def sac_targets(reward, next_q1, next_q2, next_log_prob, terminated, *, gamma: f
 # -------------------------------------------------------------------------------------------
 # networks
 # -------------------------------------------------------------------------------------------
-class MLP(nn.Module):
-    r"""An MLP ``in_dim -> hidden -> hidden -> out_dim`` (two hidden layers, ``tanh`` or
-    ``relu``), initialised from ``generator``.
-
-    ``orthogonal=True``: orthogonal weights with gain :math:`\sqrt 2` in the hidden layers and
-    ``out_gain`` in the last one, zero biases (the PPO implementations' detail: 0.01 for the
-    policy's logits, so that the first policy is near uniform; 1 for the value);
-    ``orthogonal=False``: PyTorch's default uniform :math:`\pm 1/\sqrt{\text{fan-in}}`, drawn
-    from ``generator`` (as :class:`rl101.dqn.QNetwork`).
-    """
-
-    def __init__(self, in_dim: int, out_dim: int, hidden: int = 64, *, activation: str = "tanh",
-                 orthogonal: bool = True, out_gain: float = 1.0,
-                 generator: torch.Generator | None = None) -> None:
-        super().__init__()
-        for name, v in (("in_dim", in_dim), ("out_dim", out_dim), ("hidden", hidden)):
-            _checks.check_positive_int(v, name)
-        act = {"tanh": nn.Tanh, "relu": nn.ReLU}[_checks.check_kind(activation, ("tanh", "relu"),
-                                                                    "activation")]
-        with torch.random.fork_rng(devices=[]):
-            self.net = nn.Sequential(nn.Linear(in_dim, hidden), act(),
-                                     nn.Linear(hidden, hidden), act(),
-                                     nn.Linear(hidden, out_dim))
-        layers = [m for m in self.net if isinstance(m, nn.Linear)]
-        with torch.no_grad():
-            for i, layer in enumerate(layers):
-                if orthogonal:
-                    gain = out_gain if i == len(layers) - 1 else float(np.sqrt(2.0))
-                    nn.init.orthogonal_(layer.weight, gain=gain, generator=generator)
-                    layer.bias.zero_()
-                else:
-                    bound = 1.0 / float(np.sqrt(layer.in_features))
-                    for p in (layer.weight, layer.bias):
-                        p.copy_(torch.rand(p.shape, generator=generator) * (2 * bound) - bound)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., in_dim) -> (..., out_dim)."""
-        return self.net(x)
-
-
 def _categorical(logits: torch.Tensor, action: torch.Tensor):
     """log pi(a | x) (B,) and the entropy (B,) of softmax(logits) (B, A)."""
     logp_all = torch.log_softmax(logits, dim=-1)
@@ -532,11 +495,7 @@ def _deck_update(batch, actor, critic, opt_a, opt_c, gamma, critic_epochs, disco
     terms = []
     for xs, acts, rews, _, _ in batch:
         T = len(rews)
-        G = np.zeros(T)
-        acc = 0.0
-        for t in reversed(range(T)):       # returns-to-go, accumulated backwards
-            acc = rews[t] + gamma * acc
-            G[t] = acc
+        G = returns_to_go(rews, gamma)     # Q-hat_{k,t}: the returns-to-go, backwards
         xt = torch.from_numpy(xs)
         with torch.no_grad():
             adv = torch.from_numpy(G).float() - critic(xt)[:, 0]
@@ -899,30 +858,6 @@ def a2c(env: gym.Env, *, n_steps: int, rng: np.random.Generator, n_envs: int = 8
 # -------------------------------------------------------------------------------------------
 # SAC: continuous actions, off-policy
 # -------------------------------------------------------------------------------------------
-class _ContinuousReplay:
-    """A FIFO replay memory of (x, a, r, x', terminated) with vector actions."""
-
-    def __init__(self, capacity, obs_dim, act_dim):
-        self.capacity = capacity
-        self.obs = np.zeros((capacity, obs_dim), np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
-        self.action = np.zeros((capacity, act_dim), np.float32)
-        self.reward = np.zeros(capacity, np.float32)
-        self.terminated = np.zeros(capacity, np.float32)
-        self.pos = self.size = 0
-
-    def add(self, x, a, r, x2, term):
-        i = self.pos
-        self.obs[i], self.action[i], self.reward[i], self.next_obs[i] = x, a, r, x2
-        self.terminated[i] = float(term)
-        self.pos, self.size = (i + 1) % self.capacity, min(self.size + 1, self.capacity)
-
-    def sample(self, n, rng):
-        i = rng.integers(self.size, size=n)
-        return tuple(torch.from_numpy(b[i]) for b in (self.obs, self.action, self.reward,
-                                                      self.next_obs, self.terminated))
-
-
 def sac(
     env: gym.Env,
     *,
@@ -1006,7 +941,7 @@ def sac(
         opt_q = torch.optim.Adam(critics.parameters(), lr=lr)
         log_alpha = torch.zeros(1, requires_grad=True)
         opt_alpha = torch.optim.Adam([log_alpha], lr=lr)
-        memory = _ContinuousReplay(buffer_size, obs_dim, act_dim)
+        memory = ReplayBuffer(buffer_size, obs_dim, act_dim=act_dim)
         history, losses, evaluations, alphas = [], [], [], []
         start = time.perf_counter()
 
@@ -1043,7 +978,8 @@ def sac(
 
             if step + 1 >= learning_starts:
                 for _ in range(gradient_steps):
-                    X, A, R, X2, D = memory.sample(batch_size, rng)
+                    batch = memory.sample(batch_size, rng)
+                    X, A, R, X2, D = (torch.from_numpy(b) for b in batch[:5])
                     alpha_v = float(log_alpha.detach().exp()) if alpha is None else float(alpha)
                     # -- critics: regress on the soft target (no gradient into the target)
                     with torch.no_grad():

@@ -45,18 +45,47 @@ import numpy as np
 import torch
 from torch import nn
 
+from rl101._deep import init_linear_
+from rl101._units import sample_index
 from rl101.envs import games as _games
 
 __all__ = [
-    "puct_scores", "select_action", "backup", "visit_policy", "dirichlet_noise",
-    "uniform_evaluator", "rollout_evaluator", "network_evaluator", "mcts_python", "BatchMCTS",
-    "mcts_search", "PolicyValueNet", "alphazero_loss", "loss_terms", "self_play", "Trained",
-    "train", "policy_player", "mcts_player", "versus_perfect", "match", "arena",
+    "BatchMCTS",
     "HISTORY_DTYPE",
+    "PolicyValueNet",
+    "Trained",
+    "alphazero_loss",
+    "arena",
+    "backup",
+    "dirichlet_noise",
+    "loss_terms",
+    "match",
+    "mcts_player",
+    "mcts_python",
+    "mcts_search",
+    "network_evaluator",
+    "policy_player",
+    "puct",
+    "puct_scores",
+    "rollout_evaluator",
+    "select_action",
+    "self_play",
+    "train",
+    "uniform_evaluator",
+    "versus_perfect",
+    "visit_policy",
 ]
 
 
 # -- the search's rules ----------------------------------------------------------------------
+def puct(q, n, p, sqrt_total, c_puct: float):
+    r"""The PUCT formula of one move, :math:`Q + c_\text{puct}\, P \sqrt{\sum_b N_b} /
+    (1 + N)`, elementwise (floats or arrays alike): the one place it is written, so that
+    :func:`puct_scores`, :func:`mcts_python`'s plain loop and :class:`BatchMCTS`'s vectorised
+    one compute the same number (``sqrt_total`` :math:`= \sqrt{\sum_b N(s, b)}`)."""
+    return q + c_puct * p * sqrt_total / (1.0 + n)
+
+
 def puct_scores(Q, N, P, c_puct: float, legal=None) -> np.ndarray:
     r"""The PUCT score of every move of one node (or a batch of nodes, the moves last):
 
@@ -81,7 +110,7 @@ def puct_scores(Q, N, P, c_puct: float, legal=None) -> np.ndarray:
     if np.any(N < 0):
         raise ValueError("visit counts N must be >= 0")
     total = N.sum(axis=-1, keepdims=True)
-    scores = Q + c_puct * P * np.sqrt(total) / (1.0 + N)
+    scores = puct(Q, N, P, np.sqrt(total), c_puct)
     if legal is not None:
         scores = np.where(np.asarray(legal, dtype=bool), scores, -np.inf)
     return scores
@@ -289,7 +318,7 @@ def mcts_python(game: _games.Game, state, *, n_simulations: int, c_puct: float =
                 for i in range(len(node.moves)):
                     n = node.N[i]
                     q = node.W[i] / n if n > 0 else 0.0
-                    score = q + c_puct * node.P[i] * root_total / (1 + n)
+                    score = puct(q, n, node.P[i], root_total, c_puct)
                     if score > best_score:
                         best, best_score = i, score
             path.append((node, best))
@@ -385,7 +414,7 @@ class BatchMCTS:
                 n, w, p = N[rows], W[rows], P[rows]
                 total = n.sum(axis=1, keepdims=True)
                 q = w / np.maximum(n, 1.0)           # W = 0 where N = 0: Q = 0 there
-                score = q + c * p * np.sqrt(total) / (1.0 + n)
+                score = puct(q, n, p, np.sqrt(total), c)
                 # a node never visited follows its prior (the rule of select_action)
                 score = np.where(total == 0, p, score)
                 score[~legal[rows]] = -np.inf
@@ -467,12 +496,7 @@ class PolicyValueNet(nn.Module):
                                        nn.Linear(hidden, hidden), nn.ReLU())
             self.policy_head = nn.Linear(hidden, n_actions)
             self.value_head = nn.Linear(hidden, 1)
-        with torch.no_grad():
-            for m in self.modules():
-                if isinstance(m, nn.Linear):
-                    bound = 1.0 / m.in_features ** 0.5
-                    for p in (m.weight, m.bias):
-                        p.copy_(torch.rand(p.shape, generator=generator) * 2 * bound - bound)
+        init_linear_(self, generator)  # uniform in +-1/sqrt(fan-in), from `generator`
 
     def forward(self, x):
         h = self.trunk(x)
@@ -551,15 +575,9 @@ def self_play(game: _games.Game, evaluate: Callable, *, n_games: int, n_simulati
         idx = np.flatnonzero(live)
         N, _ = mcts.search(states[idx], n_simulations, rng)
         pi = visit_policy(N, 1.0)
-        if ply < temperature_moves:
-            cum = np.cumsum(pi, axis=1)
-            u = rng.random((len(idx), 1))
-            a = np.minimum((cum < u * cum[:, -1:]).sum(axis=1), game.n_actions - 1)
-        else:
-            greedy = visit_policy(N, 0.0)
-            cum = np.cumsum(greedy, axis=1)
-            u = rng.random((len(idx), 1))
-            a = np.minimum((cum < u * cum[:, -1:]).sum(axis=1), game.n_actions - 1)
+        # the move: drawn from the tau = 1 visit policy for the first moves, then from the
+        # greedy one (ties broken at random); one uniform per game either way
+        a = sample_index(pi if ply < temperature_moves else visit_policy(N, 0.0), rng)
         rec_s.append(states[idx].copy())
         rec_pi.append(pi)
         rec_game.append(idx)

@@ -40,6 +40,7 @@ import numpy as np
 
 from rl101 import _checks
 from rl101 import _modelfree as mf
+from rl101._units import OneHot, returns_to_go
 from rl101.mdp import MDP, as_policy_matrix
 
 __all__ = [
@@ -101,31 +102,6 @@ def _as_weights(w, d: int, name: str = "w") -> np.ndarray:
 # -------------------------------------------------------------------------------------------
 # feature maps
 # -------------------------------------------------------------------------------------------
-class OneHot:
-    r"""The table as a feature map: :math:`\mathbf{x}(s) = \mathbf{e}_s \in \{0, 1\}^n`.
-
-    With these features every method of this module reduces to its tabular counterpart
-    (semi-gradient TD(0) to TD(0), LSTD to certainty-equivalence evaluation, least-squares
-    Q-iteration to value iteration); the test suite checks each. States ``(...)`` ints ->
-    ``(..., n)``.
-    """
-
-    def __init__(self, n: int) -> None:
-        self.n_features = _checks.check_positive_int(n, "n")
-
-    def active(self, s) -> np.ndarray:
-        """Index of the single active feature, shape ``(..., 1)``."""
-        s = np.asarray(s)
-        if s.size and (s.min() < 0 or s.max() >= self.n_features):
-            raise ValueError(f"OneHot({self.n_features}): states must lie in "
-                             f"0..{self.n_features - 1}")
-        return s.astype(np.int64)[..., None]
-
-    def __call__(self, s) -> np.ndarray:
-        idx = self.active(s)[..., 0]
-        return np.eye(self.n_features)[idx]
-
-
 class StateAggregation:
     r"""Group integer (or real) states into ``n_groups`` equal intervals of ``[low, high)``.
 
@@ -486,17 +462,10 @@ def semi_gradient_td0(transitions, features, *, gamma: float, alpha: float, w0=N
 
 
 def _returns(batch: Transitions, gamma: float) -> np.ndarray:
-    """The return :math:`G_t` of every row, computed backwards inside each episode (a
-    truncated episode's last row has return ``r``: nothing is bootstrapped)."""
-    r, end = batch.r.tolist(), batch.end.tolist()
-    G = [0.0] * len(r)
-    acc = 0.0
-    for i in range(len(r) - 1, -1, -1):
-        if end[i]:
-            acc = 0.0
-        acc = r[i] + gamma * acc
-        G[i] = acc
-    return np.array(G)
+    """The return :math:`G_t` of every row, computed backwards inside each episode
+    (:func:`rl101._units.returns_to_go` with the episode ends; a truncated episode's last row
+    has return ``r``: nothing is bootstrapped)."""
+    return returns_to_go(batch.r, gamma, end=batch.end)
 
 
 def gradient_mc(transitions, features, *, gamma: float, alpha: float, w0=None) -> np.ndarray:

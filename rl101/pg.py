@@ -64,6 +64,7 @@ from rl101._deep import (
     torch_threads,
     value_loss,
 )
+from rl101._units import invert_cdf, returns_to_go, sample_index
 
 __all__ = [
     "HISTORY_DTYPE",
@@ -175,31 +176,6 @@ def grad_log_softmax_linear(theta, phi, action) -> np.ndarray:
 # -------------------------------------------------------------------------------------------
 # REINFORCE on one episode (numpy, pure)
 # -------------------------------------------------------------------------------------------
-def returns_to_go(rewards, gamma: float, *, last_value: float = 0.0) -> np.ndarray:
-    r"""The returns-to-go :math:`\zeta_t = \sum_{j \ge t} \gamma^{j - t} r_j` of one episode,
-    accumulated **backwards**:
-
-    .. math:: \zeta_{T} = v_{\text{last}}, \qquad \zeta_t = r_t + \gamma\, \zeta_{t+1}
-
-    ``rewards`` (T,) -> (T,). ``last_value`` completes an episode cut by a time limit (the
-    estimated value of the state where it stopped; 0 when it terminated). The order matters:
-    the Aguzzi deck's loop ``for t = 1..T: G <- r_t + gamma G`` runs forwards and so computes
-    :math:`\sum_{j \le t} \gamma^{t-j} r_j`, the discounted *past* rewards, which the action
-    :math:`a_t` cannot have caused. For the SCOOL deck's ``Q_{k,t}`` (gamma = 0.9, rewards
-    1, 0, 2): ``returns_to_go([1, 0, 2], 0.9)`` = ``[2.62, 1.8, 2.0]``.
-    """
-    gamma = _checks.check_gamma(gamma, "returns_to_go")
-    r = np.asarray(rewards, dtype=float)
-    if r.ndim != 1:
-        raise ValueError(f"rewards must be a vector (T,); got shape {r.shape}")
-    out = np.empty_like(r)
-    g = float(last_value)
-    for t in range(len(r) - 1, -1, -1):
-        g = r[t] + gamma * g
-        out[t] = g
-    return out
-
-
 def _check_episode(phi, actions, rewards) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     phi = np.asarray(phi, dtype=float)
     actions = np.asarray(actions)
@@ -377,7 +353,7 @@ def reinforce_linear(env: gym.Env, features, *, n_episodes: int, rng: np.random.
         for _ in range(max_steps):
             f = feat(obs)
             p = softmax(f @ theta)
-            a = int(rng.choice(A, p=p))
+            a = sample_index(p, rng)
             obs, r, term, trunc, _ = env.step(a)
             phis.append(f)
             acts.append(a)
@@ -444,8 +420,8 @@ def reinforce_linear_runs(mdp, phi, *, n_runs: int, n_episodes: int,
         alive = ~terminal[x]
         elig, rew = [], []
         while alive.any() and len(rew) < max_steps:
-            a = np.minimum((pi_cdf[runs, x] < rng.random((R_, 1))).sum(axis=1), A - 1)
-            x2 = np.minimum((cdf[x, a] < rng.random((R_, 1))).sum(axis=1), S - 1)
+            a = invert_cdf(pi_cdf[runs, x], rng.random((R_, 1)))
+            x2 = invert_cdf(cdf[x, a], rng.random((R_, 1)))
             elig.append((phi[x, a] - mean_phi[runs, x]) * alive[:, None])
             rew.append(Rw[x, a, x2] * alive)
             lens[:, k] += alive
@@ -453,11 +429,7 @@ def reinforce_linear_runs(mdp, phi, *, n_runs: int, n_episodes: int,
             alive = alive & ~terminal[x]
         T = len(rew)
         rew, elig = np.array(rew).reshape(T, R_), np.array(elig).reshape(T, R_, d)
-        G = np.zeros((T, R_))
-        g = np.zeros(R_)
-        for t in range(T - 1, -1, -1):          # returns-to-go, backwards
-            g = rew[t] + gamma * g
-            G[t] = g
+        G = returns_to_go(rew, gamma) if T else np.zeros((0, R_))  # (T, R), backwards
         rets[:, k] = rew.sum(axis=0)
         mask = np.arange(T)[:, None] < lens[:, k][None, :]
         if baseline_alpha is None:
