@@ -43,6 +43,7 @@ __all__ = [
     "OneHot",
     "QNetwork",
     "ReplayBuffer",
+    "Trained",
     "adam",
     "check_env",
     "check_non_negative_int",
@@ -433,3 +434,142 @@ def sample_categorical(logits: torch.Tensor, rng: np.random.Generator) -> np.nda
     (:func:`rl101._units.sample_index`)."""
     p = torch.softmax(logits.detach(), dim=-1).double().numpy()
     return sample_index(p.reshape(-1, p.shape[-1]), rng)
+
+
+# -------------------------------------------------------------------------------------------
+# the result of every deep learner
+# -------------------------------------------------------------------------------------------
+#: how :class:`Trained` reads its acting network: action values, logits of a categorical
+#: policy, a squashed Gaussian (SAC), a policy-value network over a game's moves (AlphaZero)
+KINDS = ("q", "logits", "gaussian", "game")
+
+
+def _alphazero():
+    from rl101 import alphazero  # noqa: PLC0415 - alphazero imports this module
+
+    return alphazero
+
+
+class Trained(NamedTuple):
+    r"""What every deep learner returns (:func:`rl101.pg.reinforce`, the learners of
+    :mod:`rl101.ac`, :func:`rl101.alphazero.train`): the trained networks, a structured history
+    and the way to act with them -- one type for all (the design notes' contract:
+    ``.act(obs)``, ``.history``, the networks).
+
+    ``networks``: dict name -> ``nn.Module``, each also an attribute of its name; the first
+    acts: ``policy_net``, ``value_net`` (:func:`~rl101.pg.reinforce`; ``None`` without a
+    learned baseline), ``actor``, ``critic`` (:mod:`rl101.ac`; for SAC the critic is a
+    ``ModuleList`` of the two Q-networks), ``net`` (AlphaZero); ``history``: structured
+    ndarray, one row per episode with fields ``return``, ``length``, ``terminated``, ``step``
+    (:data:`HISTORY_DTYPE`), or per iteration for AlphaZero
+    (:data:`rl101.alphazero.HISTORY_DTYPE`); ``losses``: (n_updates,) the loss of each
+    gradient step (empty where a learner does not record it); ``encode``: obs -> float32
+    vector (``None`` for a game); ``info``: a dict (``steps``, ``updates``, ``seconds``,
+    ``evaluations`` as (step, value) pairs, per-algorithm entries); ``kind``: one of
+    :data:`KINDS`; ``game``: the game (AlphaZero), else ``None``.
+    """
+
+    networks: dict
+    history: np.ndarray
+    losses: np.ndarray
+    encode: Callable[[Any], np.ndarray] | None
+    info: dict
+    kind: str = "logits"
+    game: Any = None
+
+    def __getattr__(self, name: str):
+        # the networks by name: trained.q_net, trained.actor, trained.net, ...
+        networks = tuple.__getitem__(self, 0)
+        if isinstance(networks, dict) and name in networks:
+            return networks[name]
+        raise AttributeError(f"{type(self).__name__} has no attribute {name!r} (networks: "
+                             f"{', '.join(networks) if isinstance(networks, dict) else '-'})")
+
+    # -- reading the networks ---------------------------------------------------------------
+    def _acting(self) -> nn.Module:
+        return next(iter(self.networks.values()))
+
+    def _x(self, obs) -> torch.Tensor:
+        x = torch.as_tensor(self.encode(obs))
+        p = next(self._acting().parameters())
+        return x.to(p.dtype).unsqueeze(0)
+
+    def _need(self, *kinds: str, what: str) -> None:
+        if self.kind not in kinds:
+            raise ValueError(f"{what} needs a learner of kind {' or '.join(kinds)}; this one "
+                             f"is {self.kind!r}")
+
+    def _state(self, obs):
+        """A game state ``(mine, theirs)`` from itself or a canonical board (GameEnv's
+        observation)."""
+        if isinstance(obs, tuple):
+            return obs
+        board = np.asarray(obs)
+        bits = self.game._cell_bits.reshape(self.game.rows, self.game.cols)
+        mine = int(sum(1 << int(b) for b in bits[board == 1]))
+        theirs = int(sum(1 << int(b) for b in bits[board == -1]))
+        return (mine, theirs)
+
+    def q(self, obs) -> np.ndarray:
+        """Action values (A,) of one observation, float64 (kind ``"q"``)."""
+        self._need("q", what="q()")
+        return q_values(self._acting(), self.encode(obs))
+
+    def greedy_table(self, n_states: int) -> tuple[np.ndarray, np.ndarray]:
+        """For a ``Discrete`` observation space: ``(Q (S, A), pi (S,))`` over all states."""
+        self._need("q", what="greedy_table()")
+        Q = q_values(self._acting(), np.stack([self.encode(s) for s in range(n_states)]))
+        return Q, Q.argmax(axis=1)
+
+    def probs(self, obs) -> np.ndarray:
+        r""":math:`\pi(\cdot \mid x)` (A,), float64: the softmax of the logits (kind
+        ``"logits"``), or the network's move probabilities over the legal moves (``"game"``)."""
+        self._need("logits", "game", what="probs()")
+        if self.kind == "game":
+            state = self._state(obs)
+            ev = _alphazero().network_evaluator(self._acting(), self.game)
+            p = ev(np.array([state], dtype=np.int64))[0][0] * self.game.legal_mask(state)
+            return p / p.sum()
+        with torch.no_grad():
+            return torch.softmax(self._acting()(self._x(obs))[0].double(), -1).numpy()
+
+    def policy(self, obs) -> np.ndarray:
+        """The move probabilities (A,) (:meth:`probs`)."""
+        return self.probs(obs)
+
+    def value(self, obs) -> float:
+        """The learned state value: the critic or the learned baseline :math:`V(x)`, or the
+        value head of a policy-value network (for the player to move)."""
+        self._need("logits", "game", what="value()")
+        if self.kind == "game":
+            state = self._state(obs)
+            ev = _alphazero().network_evaluator(self._acting(), self.game)
+            return float(ev(np.array([state], dtype=np.int64))[1][0])
+        critic = list(self.networks.values())[1]
+        if critic is None:
+            raise ValueError("this learner has no value network (baseline=False)")
+        with torch.no_grad():
+            return float(critic(self._x(obs))[0, 0])
+
+    def act(self, obs):
+        r"""The greedy action: :math:`\arg\max_a Q(x, a)` (``"q"``), the argmax of the logits
+        (``"logits"``), lowest index among ties, as an int; the squashed mean, a float32 array
+        (``"gaussian"``, SAC); the legal move of highest prior, no search (``"game"``)."""
+        if self.kind == "q":
+            return int(np.argmax(self.q(obs)))
+        if self.kind == "game":
+            return int(np.argmax(self.probs(obs)))
+        with torch.no_grad():
+            if self.kind == "gaussian":
+                return self._acting().greedy(self._x(obs))[0].numpy()
+            return int(self._acting()(self._x(obs))[0].argmax())
+
+    def search_move(self, obs, n_simulations: int = 100, c_puct: float | None = None) -> int:
+        """The most visited move of a search guided by the network, no noise (``"game"``)."""
+        self._need("game", what="search_move()")
+        az = _alphazero()
+        state = self._state(obs)
+        N, _ = az.mcts_search(self.game, state, n_simulations=n_simulations,
+                              evaluate=az.network_evaluator(self._acting(), self.game),
+                              c_puct=self.info["c_puct"] if c_puct is None else c_puct)
+        return az._most_visited(self.game, state, N)

@@ -26,8 +26,8 @@ the step returned** (for a step that ended an episode, the final observation, no
 one of the next episode); ``terminated[t]``: :math:`x_{t+1}` is terminal (no bootstrap);
 ``done[t]``: the episode ended at step ``t`` (terminated **or** truncated): sums of future
 rewards stop there (``done`` must be 1 wherever ``terminated`` is; it is not checked, so
-that a wrong mask can be computed on purpose). A truncated step (a time limit, CartPole's 500) bootstraps from
-``next_value``; a terminated one does not.
+that a wrong mask can be computed on purpose). A truncated step (a time limit, CartPole's 500)
+bootstraps from ``next_value``; a terminated one does not.
 
 Conventions (the design notes' deep-RL rules): CPU, small networks, one torch thread while
 training; every random number comes from ``rng`` (networks built from a ``torch.Generator``
@@ -60,6 +60,7 @@ from rl101._deep import (
     HISTORY_DTYPE,
     MLP,
     ReplayBuffer,
+    Trained,
     check_env,
     check_non_negative_int,
     evaluate,
@@ -320,7 +321,8 @@ class SquashedGaussianActor(nn.Module):
         self.body = MLP(obs_dim, 2 * act_dim, hidden, activation="relu", orthogonal=False,
                         generator=generator)
         self.act_dim = int(act_dim)
-        low, high = (np.broadcast_to(np.asarray(b, dtype=np.float32), (act_dim,)) for b in (low, high))
+        low, high = (np.broadcast_to(np.asarray(b, dtype=np.float32), (act_dim,))
+                     for b in (low, high))
         self.register_buffer("center", torch.as_tensor((high + low) / 2))
         self.register_buffer("scale", torch.as_tensor((high - low) / 2))
 
@@ -347,48 +349,6 @@ class SquashedGaussianActor(nn.Module):
 # -------------------------------------------------------------------------------------------
 # the result
 # -------------------------------------------------------------------------------------------
-class Trained(NamedTuple):
-    """What the learners of this module return.
-
-    ``actor``: the policy network (logits for discrete actions; a
-    :class:`SquashedGaussianActor` for :func:`sac`); ``critic``: the value network
-    (:math:`V`; for :func:`sac` a ``ModuleList`` of the two Q-networks); ``history``:
-    structured ndarray (n_episodes,) with fields ``return``, ``length``, ``terminated``,
-    ``step`` (as :data:`rl101.dqn.HISTORY_DTYPE`); ``losses``: (n_updates,) the loss of each
-    gradient step; ``encode``: obs -> float32 vector; ``info``: a dict (``steps``,
-    ``updates``, ``seconds``, ``evaluations`` as (step, value) pairs, and per-algorithm
-    entries).
-    """
-
-    actor: nn.Module
-    critic: nn.Module
-    history: np.ndarray
-    losses: np.ndarray
-    encode: Callable[[Any], np.ndarray]
-    info: dict
-
-    def act(self, obs):
-        """The greedy action: ``argmax`` of the logits (an int) for discrete actions, the
-        squashed mean (a float32 array) for :func:`sac`."""
-        x = torch.as_tensor(self.encode(obs)).unsqueeze(0)
-        with torch.no_grad():
-            if isinstance(self.actor, SquashedGaussianActor):
-                return self.actor.greedy(x)[0].numpy()
-            return int(self.actor(x)[0].argmax())
-
-    def probs(self, obs) -> np.ndarray:
-        """pi(. | x) (A,) for discrete actions, float64."""
-        x = torch.as_tensor(self.encode(obs)).unsqueeze(0)
-        with torch.no_grad():
-            return torch.softmax(self.actor(x)[0].double(), -1).numpy()
-
-    def value(self, obs) -> float:
-        """V(x) for the on-policy learners."""
-        x = torch.as_tensor(self.encode(obs)).unsqueeze(0)
-        with torch.no_grad():
-            return float(self.critic(x)[0, 0])
-
-
 def _check_env(env, who, discrete=True):
     check_env(env, who, discrete=discrete)
 
@@ -428,7 +388,7 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
         for _ in _progress(range(n_episodes), False, who):
             xs, acts, rews, nxs, terms = [], [], [], [], []
-            x, I, ret, term, trunc, length = encode(obs), 1.0, 0.0, False, False, 0
+            x, I_t, ret, term, trunc, length = encode(obs), 1.0, 0.0, False, False, 0
             for _ in range(max_steps):
                 xt = torch.from_numpy(x)
                 with torch.no_grad():
@@ -449,12 +409,12 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
                     (0.5 * delta.pow(2)).backward()   # semi-gradient: v2 is a constant
                     opt_c.step()
                     logp, _ = _categorical(actor(xt[None]), torch.tensor([a]))
-                    scale = (I if discount_actor else 1.0) * float(delta.detach())
+                    scale = (I_t if discount_actor else 1.0) * float(delta.detach())
                     opt_a.zero_grad()
                     (-scale * logp[0]).backward()
                     opt_a.step()
                     losses.append(float(delta.detach()) ** 2)
-                    I *= gamma
+                    I_t *= gamma
                 else:
                     xs.append(x), acts.append(a), rews.append(float(r)), nxs.append(x2)
                     terms.append(bool(term))
@@ -472,7 +432,8 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
                     batch = []
         info = {"steps": step, "updates": len(losses), "evaluations": [],
                 "seconds": time.perf_counter() - start, "bootstrap": bootstrap}
-        return Trained(actor, critic, np.array(history, dtype=HISTORY_DTYPE), np.array(losses),
+        return Trained({"actor": actor, "critic": critic}, np.array(history, dtype=HISTORY_DTYPE),
+                       np.array(losses),
                        encode, info)
 
 
@@ -643,8 +604,9 @@ def _on_policy(algo, env, *, n_steps, rng, n_envs, rollout, gamma, lam, lr, anne
         def snapshot():
             info = {"steps": step, "updates": len(losses), "evaluations": evaluations,
                     "seconds": time.perf_counter() - start, "clip_fraction": clip_fracs}
-            return Trained(actor, critic, np.array(history, dtype=HISTORY_DTYPE),
-                           np.array(losses), encode, info)
+            return Trained({"actor": actor, "critic": critic},
+                           np.array(history, dtype=HISTORY_DTYPE), np.array(losses), encode,
+                           info, kind="logits")
 
         next_check = callback_every
         for update in _progress(range(n_updates), progress, who):
@@ -952,8 +914,9 @@ def sac(
         def snapshot(step):
             info = {"steps": step, "updates": len(losses), "evaluations": evaluations,
                     "seconds": time.perf_counter() - start, "alpha": np.array(alphas)}
-            return Trained(actor, critics, np.array(history, dtype=HISTORY_DTYPE),
-                           np.array(losses), encode, info)
+            return Trained({"actor": actor, "critic": critics},
+                           np.array(history, dtype=HISTORY_DTYPE), np.array(losses), encode,
+                           info, kind="gaussian")
 
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
         x = encode(obs)

@@ -39,13 +39,13 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
-from rl101._deep import init_linear_
+from rl101._deep import Trained, init_linear_
 from rl101._units import sample_index
 from rl101.envs import games as _games
 
@@ -609,56 +609,6 @@ HISTORY_DTYPE = np.dtype([("iteration", np.int64), ("games", np.int64),
                           ("first_player_score", np.float64), ("seconds", np.float64)])
 
 
-class Trained(NamedTuple):
-    """What :func:`train` returns.
-
-    ``net``: the trained :class:`PolicyValueNet`; ``game``; ``history``: structured ndarray,
-    one row per iteration (:data:`HISTORY_DTYPE`: games and positions so far, the mean loss
-    and its value and policy terms over the iteration's gradient steps, the first player's mean
-    score in the iteration's self-play games, seconds so far); ``info``: the settings and the
-    totals.
-    """
-
-    net: PolicyValueNet
-    game: Any
-    history: np.ndarray
-    info: dict
-
-    def _state(self, obs):
-        if isinstance(obs, tuple):
-            return obs
-        board = np.asarray(obs)  # a canonical board (GameEnv's observation)
-        bits = self.game._cell_bits.reshape(self.game.rows, self.game.cols)
-        mine = int(sum(1 << int(b) for b in bits[board == 1]))
-        theirs = int(sum(1 << int(b) for b in bits[board == -1]))
-        return (mine, theirs)
-
-    def policy(self, obs) -> np.ndarray:
-        """The network's move probabilities ``(A,)`` over the legal moves."""
-        state = self._state(obs)
-        p, _ = network_evaluator(self.net, self.game)(np.array([state], dtype=np.int64))
-        p = p[0] * self.game.legal_mask(state)
-        return p / p.sum()
-
-    def value(self, obs) -> float:
-        state = self._state(obs)
-        return float(network_evaluator(self.net, self.game)(
-            np.array([state], dtype=np.int64))[1][0])
-
-    def act(self, obs) -> int:
-        """The network's policy alone, no search: the legal move of highest prior (lowest
-        index among ties). ``obs``: a state ``(mine, theirs)`` or a canonical board."""
-        return int(np.argmax(self.policy(obs)))
-
-    def search_move(self, obs, n_simulations: int = 100, c_puct: float | None = None) -> int:
-        """The most visited move of a search guided by the network (no noise)."""
-        state = self._state(obs)
-        N, _ = mcts_search(self.game, state, n_simulations=n_simulations,
-                           evaluate=network_evaluator(self.net, self.game),
-                           c_puct=self.info["c_puct"] if c_puct is None else c_puct)
-        return _most_visited(self.game, state, N)
-
-
 def train(game, *, rng: np.random.Generator, n_iterations: int = 30,
           games_per_iteration: int = 64, n_simulations: int = 50, c_puct: float = 1.5,
           temperature_moves: int | None = None, dirichlet_alpha: float = 1.0,
@@ -726,7 +676,7 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
     buf_z = np.zeros(buffer_size, dtype=np.float32)
     buf_legal = np.zeros((buffer_size, A), dtype=bool)
     size = pos = 0
-    rows = []
+    rows, losses = [], []
     t0, c0 = time.perf_counter(), time.process_time()
     n_games = n_positions = 0
     bar = tqdm(total=n_iterations, disable=not progress, desc="alphazero")
@@ -766,7 +716,9 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
             opt.zero_grad()
             terms["loss"].backward()
             opt.step()
-            sums += [terms["loss"].item(), terms["value"].item(), terms["policy"].item()]
+            step_terms = [terms["loss"].item(), terms["value"].item(), terms["policy"].item()]
+            losses.append(step_terms[0])
+            sums += step_terms
         net.eval()
         sums /= steps
         rows.append((it, n_games, n_positions, sums[0], sums[1], sums[2],
@@ -781,7 +733,9 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
             "positions": n_positions, "seconds": time.perf_counter() - t0,
             "cpu_seconds": time.process_time() - c0, "iterations": len(rows),
             "temperature_moves": temperature_moves}
-    return Trained(net, game, np.array(rows, dtype=HISTORY_DTYPE), info)
+    return Trained({"net": net}, np.array(rows, dtype=HISTORY_DTYPE),
+                   np.array(losses, dtype=float), None, info, kind="game",
+                   game=game)
 
 
 # -- players and evaluation --------------------------------------------------------------------

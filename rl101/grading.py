@@ -558,12 +558,13 @@ def no_reference(*targets: str):
 #: rl101 modules whose algorithms exercises ask students to write themselves (those that
 #: exist in this version of rl101: the deep-RL modules join as their chapters land)
 #: reference modules built on torch (chapters 8-11)
-TORCH_MODULES = frozenset({"rl101.dqn", "rl101.pg", "rl101.ac", "rl101.alphazero"})
+TORCH_MODULES = frozenset({"rl101.dqn", "rl101.pg", "rl101.ac", "rl101.alphazero",
+                           "rl101._deep"})
 
 REFERENCE_MODULES = _tuple(
     m for m in ("rl101.dp", "rl101.lp", "rl101.mc", "rl101.td", "rl101.control",
-                "rl101.traces", "rl101._modelfree", "rl101.fa", "rl101.dqn", "rl101.pg",
-                "rl101.ac", "rl101.alphazero")
+                "rl101.traces", "rl101._modelfree", "rl101._units", "rl101.fa", "rl101.dqn",
+                "rl101.pg", "rl101.ac", "rl101.alphazero", "rl101._deep")
     if _find_spec(m) is not None)
 
 

@@ -57,6 +57,7 @@ from rl101 import _checks
 from rl101._deep import (
     HISTORY_DTYPE,
     QNetwork,
+    Trained,
     check_env,
     observation_encoder,
     sample_categorical,
@@ -494,33 +495,6 @@ def reinforce_loss(logits: torch.Tensor, actions: torch.Tensor, returns: torch.T
 # -------------------------------------------------------------------------------------------
 # REINFORCE with an MLP policy (and a learned baseline)
 # -------------------------------------------------------------------------------------------
-class Trained(NamedTuple):
-    r"""What :func:`reinforce` returns.
-
-    ``policy_net`` : the MLP :math:`x \mapsto` logits (A,); ``value_net`` : the learned
-    baseline :math:`x \mapsto \hat v(x)` (1,), or None; ``history`` : structured ndarray
-    (n_episodes,) with fields ``return``, ``length``, ``terminated``, ``step`` (the global
-    step at which the episode ended) -- :data:`HISTORY_DTYPE`; ``encode`` : the observation
-    encoder; ``info`` : a dict (``steps``, ``episodes``, ``seconds``, ``evaluations``).
-    """
-
-    policy_net: QNetwork
-    value_net: QNetwork | None
-    history: np.ndarray
-    encode: Callable[[Any], np.ndarray]
-    info: dict
-
-    def probs(self, obs) -> np.ndarray:
-        """:math:`\\pi(\\cdot \\mid x)` (A,), float64."""
-        with torch.no_grad():
-            logits = self.policy_net(torch.from_numpy(self.encode(obs)))
-        return softmax(logits.double().numpy())
-
-    def act(self, obs) -> int:
-        """The greedy action :math:`\\arg\\max_a \\pi(a \\mid x)` (lowest index among ties)."""
-        return int(np.argmax(self.probs(obs)))
-
-
 def reinforce(
     env: gym.Env,
     *,
@@ -613,15 +587,16 @@ def reinforce(
         value_net = QNetwork(obs_dim, 1, hidden, generator=gen) if baseline else None
         opt = torch.optim.Adam(policy_net.parameters(), lr=lr)
         opt_v = torch.optim.Adam(value_net.parameters(), lr=lr_value) if baseline else None
-        history, evaluations = [], []
+        history, evaluations, losses = [], [], []
         start = time.perf_counter()
         step = 0
 
         def snapshot() -> Trained:
             info = {"steps": step, "episodes": len(history), "evaluations": evaluations,
                     "seconds": time.perf_counter() - start}
-            return Trained(policy_net, value_net, np.array(history, dtype=HISTORY_DTYPE),
-                           encode, info)
+            return Trained({"policy_net": policy_net, "value_net": value_net},
+                           np.array(history, dtype=HISTORY_DTYPE), np.array(losses), encode,
+                           info, kind="logits")
 
         episodes = range(n_episodes)
         if progress:
@@ -669,6 +644,7 @@ def reinforce(
             opt.zero_grad()
             loss.backward()
             opt.step()
+            losses.append(float(loss.detach()))
             if callback is not None:
                 out = callback(k + 1, snapshot())
                 if out is not None:

@@ -473,3 +473,58 @@ def test_sparse_backup_survives_a_changed_private_signature(monkeypatch):
     np.testing.assert_allclose(mdp.backup(V), expected, rtol=1e-13, atol=1e-13)
     assert mdp_module._CSR_MATVEC is None  # switched to public scipy for good
     assert sp.issparse(mdp.P)
+
+
+# -- the deep layer: one definition of each shared piece, and every piece guarded ------------
+def _public_objects(module):
+    """(name, object) for every rl101-authored function or class a module exports."""
+    for name in getattr(module, "__all__", ()):
+        obj = getattr(module, name)
+        if (inspect.isfunction(obj) or inspect.isclass(obj)) and \
+                getattr(obj, "__module__", "").startswith("rl101."):
+            yield name, obj
+
+
+def test_every_reference_name_is_guarded_where_it_is_defined():
+    """A student's call into a reference function raises during grading only if the module
+    that *defines* it is a reference module (the guard walks each module's own functions): a
+    name moved into a shared module (``_deep``, ``_units``) or into a sub-module of a split
+    package must stay covered. Whatever the grading kernel withholds (the kernel view) the
+    guard covers too; records and helpers of non-reference modules (``_records.Episode``,
+    ``mdp.MDP``) are neither."""
+    import importlib
+
+    from rl101 import grading
+    from rl101.instructor import kernel_view
+
+    refs = grading.REFERENCE_MODULES
+    checked = 0
+    for m in refs:
+        module = importlib.import_module(m)
+        for name, obj in _public_objects(module):
+            home = obj.__module__
+            if not kernel_view._withheld(home.removeprefix("rl101.")):
+                continue
+            checked += 1
+            covered = any(home == r or home.startswith(r + ".") for r in refs)
+            assert covered, f"{m}.{name} is defined in {home}, which the grading guard skips"
+    # the deep layer is among them (the test would pass vacuously if nothing were withheld)
+    assert checked > 100
+    for name in ("QNetwork", "polyak_update", "ReplayBuffer", "evaluate"):
+        assert kernel_view._withheld(getattr(dqn, name).__module__.removeprefix("rl101."))
+    assert kernel_view._withheld(pg.returns_to_go.__module__.removeprefix("rl101."))
+
+
+def test_one_definition_of_each_shared_piece():
+    """The deep modules re-export the shared layer's objects instead of redefining them."""
+    from rl101 import _deep, _units
+
+    assert fa.OneHot is _units.OneHot
+    assert pg.returns_to_go is _units.returns_to_go
+    for module in (pg, ac, dqn):
+        assert module.HISTORY_DTYPE is _deep.HISTORY_DTYPE
+    assert pg.value_loss is ac.value_loss is _deep.value_loss
+    assert ac.MLP is _deep.MLP and issubclass(dqn.QNetwork, _deep.MLP)
+    assert dqn.ReplayBuffer is _deep.ReplayBuffer and dqn.evaluate is ac.evaluate
+    for module in (pg, ac, az):
+        assert module.Trained is _deep.Trained, module.__name__

@@ -36,8 +36,8 @@ import tempfile
 from pathlib import Path
 
 #: the modules whose functions the grading kernel does not get (the exercises' references)
-WITHHELD_MODULES = ("dp", "lp", "mc", "td", "control", "traces", "_modelfree", "fa", "dqn",
-                    "pg", "ac", "alphazero", "_deep")
+WITHHELD_MODULES = ("dp", "lp", "mc", "td", "control", "traces", "_modelfree", "_units", "fa",
+                    "dqn", "pg", "ac", "alphazero", "_deep")
 #: sub-packages the kernel never gets
 ABSENT = ("instructor", "bench")
 #: functions kept in withheld modules because a module needs them while it is imported
