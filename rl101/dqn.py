@@ -35,6 +35,7 @@ Aguzzi decks (neural Q-learning, Algorithm 1, replay buffer, target network, ext
 from __future__ import annotations
 
 import copy
+import numbers
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -416,7 +417,8 @@ _LOSSES = ("huber", "mse")
 
 
 def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch, gamma: float, *,
-             double: bool = False, loss: str = "huber", weight=None) -> torch.Tensor:
+             double: bool = False, loss: str = "huber", weight=None,
+             return_td_errors: bool = False) -> torch.Tensor | tuple[torch.Tensor, np.ndarray]:
     r"""The loss of one minibatch, a scalar tensor whose gradient reaches ``q_net`` only.
 
     .. math:: L(\theta) = \frac{1}{B} \sum_j w_j\, \ell\bigl(y_j - Q(x_j, a_j; \theta)\bigr)
@@ -429,10 +431,17 @@ def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch, gamma: float, *,
     importance weights (default 1). ``batch`` holds ``obs`` (B, obs_dim), ``action`` (B,),
     ``reward`` (B,), ``next_obs`` (B, obs_dim), ``terminated`` (B,): a :class:`Batch`, a
     dict, or a tuple in that order.
+
+    With ``return_td_errors=True`` it returns ``(loss, delta)``, where ``delta`` (B,) float64
+    numpy is :math:`y_j - Q(x_j, a_j; \theta)` without graph (prioritized replay's new
+    priorities): :func:`dqn` calls this function once per gradient step.
     """
     loss = _checks.check_kind(loss, _LOSSES, "loss")
     q_taken, y = q_and_targets(q_net, target_net, batch, gamma, double=double)
-    return regression_loss(q_taken, y, loss=loss, weight=weight)
+    value = regression_loss(q_taken, y, loss=loss, weight=weight)
+    if return_td_errors:
+        return value, (y - q_taken).detach().double().numpy()
+    return value
 
 
 def regression_loss(q_taken: torch.Tensor, y: torch.Tensor, *, loss: str = "huber",
@@ -581,10 +590,10 @@ def dqn(
     *,
     n_steps: int,
     rng: np.random.Generator,
-    double: bool = False,
+    double: bool = True,
     gamma: float = 0.99,
     hidden: int | tuple[int, int] = 256,
-    lr: float = 2.3e-3,
+    lr: float | Schedule = 2.3e-3,
     batch_size: int = 64,
     buffer_size: int = 100_000,
     learning_starts: int = 1000,
@@ -604,6 +613,8 @@ def dqn(
     progress: bool = False,
     callback: Callable[[int, Trained], Any] | None = None,
     callback_every: int = 1000,
+    final_lr: float | None = 0.0,
+    keep_best: bool = False,
 ) -> Trained:
     r"""Deep Q-learning with experience replay and a target network (Mnih et al., 2015).
 
@@ -645,8 +656,13 @@ def dqn(
         Discount factor in [0, 1].
     hidden : int or (int, int)
         Widths of the two hidden layers.
-    lr : float
-        Adam's learning rate.
+    lr : float or Schedule
+        Adam's learning rate: a number, or a schedule of the environment step (read at each
+        gradient step).
+    final_lr : float, optional
+        With a number ``lr``: decay the learning rate linearly from ``lr`` to ``final_lr``
+        (>= 0) over the ``n_steps`` steps (SB3's and the zoo's ``lin_`` schedules). Default None:
+        constant ``lr``.
     batch_size : int
         Minibatch size :math:`B`.
     buffer_size : int
@@ -682,6 +698,14 @@ def dqn(
         ``callback(step, trained)`` every ``callback_every`` steps (and after the last one)
         with the current :class:`Trained`; what it returns is recorded in
         ``info["evaluations"]``; returning ``StopIteration`` (the class) stops training.
+    keep_best : bool
+        Evaluation-based checkpoint keeping, an explicit option (default False: the result is
+        the **final** network). With True, ``callback`` must return a number (a score, e.g.
+        the mean greedy return); a copy of the online network is kept at every evaluation
+        that beats the best so far (the first one among ties), and the returned ``q_net`` is
+        that copy. ``info["kept"]`` says which network came back (``"final"`` or
+        ``"best"``), ``info["best"]`` gives ``(step, score)`` of the kept one, and
+        ``info["final_q_net"]`` is the final online network.
 
     Returns
     -------
@@ -712,7 +736,24 @@ def dqn(
         _checks.check_positive_int(v, name, "dqn")
     check_non_negative_int(learning_starts, "learning_starts", "dqn")
     tau = _checks.check_unit(tau, "tau", "dqn")
-    _checks.check_positive(lr, "lr", "dqn")
+    if isinstance(lr, Schedule):
+        if final_lr is not None:
+            raise ValueError("dqn: give final_lr only with a number lr (a schedule is "
+                             "already a schedule)")
+        lr_s = as_schedule(lr, name="lr", low=0.0, high=float("inf"), low_open=True)
+    else:
+        _checks.check_positive(lr, "lr", "dqn")
+        if final_lr is None:
+            lr_s = as_schedule(float(lr), name="lr", low=0.0, high=float("inf"), low_open=True)
+        else:
+            if not _checks._is_real(final_lr) or not 0.0 <= float(final_lr):
+                raise ValueError(f"dqn: final_lr must be a number >= 0; got {final_lr!r}")
+            if final_lr > lr:
+                raise ValueError(f"dqn: final_lr ({final_lr}) must not exceed lr ({lr})")
+            lr_s = LinearDecay(float(lr), float(final_lr),
+                               n_steps / (float(lr) - float(final_lr)), per="step") \
+                if final_lr < lr else as_schedule(float(lr), name="lr", low=0.0,
+                                                  high=float("inf"), low_open=True)
     loss = _checks.check_kind(loss, _LOSSES, "loss", "dqn")
     if epsilon is None:
         final = _checks.check_unit(final_epsilon, "final_epsilon", "dqn")
@@ -724,6 +765,8 @@ def dqn(
     eps_s = as_schedule(epsilon, name="epsilon", low=0.0, high=1.0)
     beta_s = as_schedule(priority_beta, name="priority_beta", low=0.0, high=1.0)
     _checks.check_callable(callback, "callback", "dqn")
+    if keep_best and callback is None:
+        raise ValueError("dqn: keep_best=True needs a callback that returns a score")
     n_actions = int(env.action_space.n)
     encode, obs_dim = observation_encoder(env.observation_space)
 
@@ -733,17 +776,22 @@ def dqn(
         target_net = copy.deepcopy(q_net)
         for p in target_net.parameters():
             p.requires_grad_(False)
-        optimizer = _adam(q_net.parameters(), lr)
+        optimizer = _adam(q_net.parameters(), lr_s(0))
         memory = (PrioritizedReplayBuffer(buffer_size, obs_dim, alpha=priority_alpha)
                   if prioritized else ReplayBuffer(buffer_size, obs_dim))
 
         history, losses, evaluations = [], [], []
+        best: dict = {}       # keep_best: the best evaluated network so far
         start = time.perf_counter()
 
-        def snapshot(step: int) -> Trained:
+        def snapshot(step: int, final: bool = False) -> Trained:
             info = {"steps": step, "updates": len(losses), "evaluations": evaluations,
-                    "seconds": time.perf_counter() - start}
-            return Trained(q_net, target_net, np.array(history, dtype=HISTORY_DTYPE),
+                    "seconds": time.perf_counter() - start, "kept": "final"}
+            net = q_net
+            if final and keep_best and best:
+                net = best["net"]
+                info.update(kept="best", best=(best["step"], best["score"]), final_q_net=q_net)
+            return Trained(net, target_net, np.array(history, dtype=HISTORY_DTYPE),
                            np.array(losses), encode, info)
 
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
@@ -777,17 +825,20 @@ def dqn(
 
             # -- learn: gradient steps on minibatches from the memory ------------------------
             if step + 1 >= learning_starts and (step + 1) % train_freq == 0:
+                for group in optimizer.param_groups:
+                    group["lr"] = lr_s(step)
                 for _ in range(gradient_steps):
                     if prioritized:
                         batch = memory.sample(batch_size, rng, beta=beta_s(step))
                     else:
                         batch = memory.sample(batch_size, rng)
-                    # the loss of dqn_loss, in two halves: the TD errors feed the priorities
-                    q_taken, y = q_and_targets(q_net, target_net, batch, gamma, double=double)
-                    value = regression_loss(q_taken, y, loss=loss,
-                                            weight=batch.weight if prioritized else None)
+                    # the tested loss (dqn_loss); its TD errors feed the priorities
+                    value, delta = dqn_loss(q_net, target_net, batch, gamma, double=double,
+                                            loss=loss,
+                                            weight=batch.weight if prioritized else None,
+                                            return_td_errors=True)
                     if prioritized:
-                        memory.update_priorities(batch.index, (y - q_taken).detach().numpy())
+                        memory.update_priorities(batch.index, delta)
                     optimizer.zero_grad()
                     value.backward()
                     if max_grad_norm is not None:
@@ -808,7 +859,14 @@ def dqn(
                 evaluations.append((step + 1, out))
                 if out is StopIteration:
                     break
-        return snapshot(step + 1)
+                if keep_best:
+                    if isinstance(out, bool) or not isinstance(out, numbers.Real) \
+                            or out != out:
+                        raise TypeError(f"dqn: keep_best=True needs a callback that returns a "
+                                        f"number (a score, not NaN); it returned {out!r}")
+                    if not best or float(out) > best["score"]:
+                        best.update(step=step + 1, score=float(out), net=copy.deepcopy(q_net))
+        return snapshot(step + 1, final=True)
 
 
 # -------------------------------------------------------------------------------------------

@@ -338,6 +338,125 @@ def test_double_and_prioritized_variants_run_and_callback_stops():
     assert len(trained.losses) == 151
 
 
+def _initial_net(seed, obs_dim=1, n_actions=1, hidden=16):
+    """The network dqn() starts from: its first draw from ``default_rng(seed)``."""
+    return dqn.QNetwork(obs_dim, n_actions, hidden,
+                        generator=dqn.torch_generator(np.random.default_rng(seed)))
+
+
+def _params(net):
+    return [p.detach().clone().numpy() for p in net.parameters()]
+
+
+@pytest.mark.parametrize("tau", [1.0, 0.3])
+def test_loop_target_update_is_a_hard_copy_at_rate_one_and_polyak_below(tau):
+    # one target update, after the last of 60 steps: theta^- = tau theta + (1 - tau) theta_0
+    t = dqn.dqn(_Constant(False), n_steps=60, rng=np.random.default_rng(2), gamma=0.5,
+                **{**_FAST, "learning_starts": 10, "target_update": 60}, tau=tau)
+    assert len(t.losses) == 51
+    theta0 = _params(_initial_net(2))
+    for target, q, p0 in zip(_params(t.target_net), _params(t.q_net), theta0, strict=True):
+        assert not np.allclose(q, p0)            # the online network did move
+        assert_allclose(target, tau * q + (1 - tau) * p0, rtol=1e-5, atol=1e-6)
+    # every C steps, not only at the end: C = 50 updates at steps 50 only (60 is not a multiple)
+    t50 = dqn.dqn(_Constant(False), n_steps=60, rng=np.random.default_rng(2), gamma=0.5,
+                  **{**_FAST, "learning_starts": 10, "target_update": 50}, tau=1.0)
+    assert not all(np.allclose(a, b) for a, b in zip(_params(t50.target_net),
+                                                     _params(t50.q_net), strict=True))
+
+
+def test_keep_best_returns_the_best_evaluated_network_and_says_so():
+    def run(keep_best):
+        scores, saved = iter([1.0, 5.0, 3.0, 5.0]), {}
+
+        def score(step, trained):
+            saved[step] = _params(trained.q_net)
+            return next(scores)
+        t = dqn.dqn(_Constant(False), n_steps=400, rng=np.random.default_rng(7), gamma=0.5,
+                    callback=score, callback_every=100, keep_best=keep_best, **_FAST)
+        return t, saved
+
+    t, saved = run(True)
+    # the first of the two evaluations scoring 5 (step 200), not the final network (400)
+    assert t.info["kept"] == "best" and t.info["best"] == (200, 5.0)
+    for p, s200, s400, f in zip(_params(t.q_net), saved[200], saved[400],
+                                _params(t.info["final_q_net"]), strict=True):
+        assert_array_equal(p, s200)
+        assert_array_equal(f, s400)
+    assert not all(np.array_equal(a, b) for a, b in zip(saved[200], saved[400], strict=True))
+    assert t.info["evaluations"] == [(100, 1.0), (200, 5.0), (300, 3.0), (400, 5.0)]
+    # the default returns the final network, and says so
+    t, saved = run(False)
+    assert t.info["kept"] == "final" and "best" not in t.info
+    for p, s400 in zip(_params(t.q_net), saved[400], strict=True):
+        assert_array_equal(p, s400)
+    with pytest.raises(ValueError, match="keep_best"):
+        dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0), keep_best=True)
+    with pytest.raises(TypeError, match="number"):
+        dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0), keep_best=True,
+                callback=lambda step, t: "good", callback_every=5)
+
+
+def test_learning_rate_schedule_is_read_while_training():
+    from rl101 import schedules
+
+    # Adam's step is about lr: 1e-30 freezes the float32 weights after step 200
+    saved = {}
+
+    def keep(step, trained):
+        saved[step] = _params(trained.q_net)
+
+    def run(lr, **kw):
+        return dqn.dqn(_Constant(False), n_steps=300, rng=np.random.default_rng(1), gamma=0.5,
+                       callback=keep, callback_every=100, **{**_FAST, "lr": lr}, **kw)
+
+    frozen = schedules.FunctionSchedule(lambda t: 1e-2 if t < 200 else 1e-30, per="step")
+    t = run(frozen)
+    assert not all(np.array_equal(a, b) for a, b in zip(saved[100], saved[200], strict=True))
+    for a, b in zip(saved[200], _params(t.q_net), strict=True):
+        assert_array_equal(a, b)
+    # final_lr: a linear decay from lr over the run; final_lr = lr is the constant lr
+    same, const = run(1e-2, final_lr=1e-2), run(1e-2)
+    assert_array_equal(same.losses, const.losses)
+    decayed = run(1e-2, final_lr=0.0)
+    assert_array_equal(decayed.losses[:1], const.losses[:1])   # lr(50) differs by 1/6 only
+    assert not np.array_equal(decayed.losses, const.losses)
+    for bad in (dict(final_lr=-1.0), dict(final_lr=0.1), dict(lr=frozen, final_lr=0.0)):
+        with pytest.raises(ValueError, match="final_lr"):
+            dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0),
+                    **{"lr": 1e-2, **bad})
+
+
+def test_loop_calls_the_tested_loss(monkeypatch):
+    """dqn() computes every gradient step's loss with dqn_loss (what the unit tests check),
+    with the loop's double / loss / importance weights, and feeds its TD errors to the
+    priorities."""
+    calls, real = [], dqn.dqn_loss
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append((kwargs, out))
+        return out
+    monkeypatch.setattr(dqn, "dqn_loss", spy)
+    t = dqn.dqn(_Constant(False), n_steps=120, rng=np.random.default_rng(5), gamma=0.5,
+                double=True, prioritized=True, **_FAST)
+    assert len(calls) == t.info["updates"] == len(t.losses) == 71
+    assert all(k["double"] and k["loss"] == "mse" and k["weight"] is not None
+               for k, _ in calls)
+    assert_allclose(t.losses, [v.item() for _, (v, _) in calls])
+
+
+def test_dqn_loss_returns_the_td_errors():
+    rng = np.random.default_rng(4)
+    q_net, target_net, batch = _net(0), _net(1), _batch(rng)
+    value, delta = dqn.dqn_loss(q_net, target_net, batch, 0.9, double=True, loss="mse",
+                                return_td_errors=True)
+    q, y = dqn.q_and_targets(q_net, target_net, batch, 0.9, double=True)
+    assert_allclose(delta, (y - q).detach().numpy(), rtol=1e-12)
+    assert_allclose(value.item(), np.mean(delta ** 2), rtol=1e-12)
+    assert value.requires_grad and isinstance(delta, np.ndarray)
+
+
 def test_dqn_rejects_bad_input():
     with pytest.raises(TypeError, match="Discrete action"):
         dqn.dqn(gym.make("Pendulum-v1"), n_steps=10, rng=np.random.default_rng(0))
@@ -392,18 +511,55 @@ def test_bench_greedy_mean_runs_episodes_side_by_side():
     assert greedy_mean(lambda obs: np.zeros(len(obs), dtype=int), 0) < 20  # always left falls
 
 
+def _record(learner, recipe, seed, curve, final, budget=50_000):
+    from rl101.bench.dqn import THRESHOLD
+    first = next((st for st, v in curve if v >= THRESHOLD), None)
+    return {"learner": learner, "recipe": recipe, "seed": seed, "budget": budget,
+            "seconds": 30.0, "cpu": 20.0 + seed, "train_cpu": 18.0, "cpu_per_1k": 0.36,
+            "load_start": 1.0, "load_end": 2.0, "curve": curve, "first_reach": first,
+            "final": final, "final_ok": final >= THRESHOLD, "steps": first}
+
+
 def test_bench_tables_from_records(tmp_path, capsys):
+    """Both readings per learner: a seed that reached 475 and collapsed counts for the first
+    reach, not for the final policy; the JSON document keeps the curves and its metadata."""
+    import json
+
     from rl101.bench import dqn as bench
 
-    rec = {"budget": 50_000, "seconds": 30.0, "cpu": 20.0, "train_cpu": 18.0,
-           "load_start": 1.0, "load_end": 2.0}
-    path = tmp_path / "runs.jsonl"
-    rows = [dict(rec, learner=name, seed=s, steps=steps) for name, s, steps in
-            [("rl101", 1, 21_000), ("rl101", 0, None), ("SB3", 0, 5_000)]]
-    path.write_text("".join(__import__("json").dumps(r) + "\n" for r in rows))
-    bench.main(["--report", str(path)])
+    rows = [_record("rl101", "default", 1, [[1000, 200.0], [2000, 500.0]], 500.0),
+            _record("rl101", "default", 0, [[1000, 480.0], [2000, 120.0]], 120.0),
+            _record("SB3", None, 0, [[1000, 30.0], [2000, 90.0]], 90.0)]
+    lines = tmp_path / "runs.jsonl"
+    lines.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    bench.main(["--report", str(lines)])
     out = capsys.readouterr().out
-    assert "1/2" in out and "- 21k" in out and "1/1" in out and "50,000" in out
+    row = next(line for line in out.splitlines() if line.startswith("rl101:default"))
+    # final 1/2 (seed 0 collapsed to 120), first reach 2/2, seed order 0, 1
+    assert row.split()[1:3] == ["1/2", "2/2"] and "120 500 | 1k 2k" in row
+    assert "SB3" in out and "50,000 steps" in out
+    doc_path = tmp_path / "doc.json"
+    bench.main(["--collect", str(lines), "--json", str(doc_path)])
+    doc = json.loads(doc_path.read_text())
+    assert {"command", "commit", "date", "machine", "versions", "runs", "summary"} <= set(doc)
+    s = doc["summary"]["rl101:default@50000"]
+    assert (s["final_ok"], s["first_ok"], s["seeds"]) == (1, 2, [0, 1])
+    assert doc["runs"][1]["curve"] == [[1000, 480.0], [2000, 120.0]]
+    bench.main(["--report", str(doc_path)])            # the document reads back
+    assert "1/2" in capsys.readouterr().out
+
+
+def test_bench_run_records_first_reach_final_and_curve():
+    """A tiny run of the benchmark's runner: the curve has one evaluation per eval_every
+    steps, the final reading is the last evaluation (the returned network), CPU per 1k."""
+    from rl101.bench.dqn import run_rl101
+
+    r = run_rl101(0, 600, 300, hidden=16, learning_starts=100, train_freq=50,
+                  gradient_steps=2)
+    assert [st for st, _ in r["curve"]] == [300, 600]
+    assert r["final"] == r["curve"][-1][1] and r["final_ok"] == (r["final"] >= 475)
+    assert r["first_reach"] is None or r["first_reach"] in (300, 600)
+    assert r["cpu_per_1k"] > 0 and r["cpu"] >= r["train_cpu"] > 0
 
 
 def test_bench_mountaincar_discretise_and_summary():

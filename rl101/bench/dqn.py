@@ -4,19 +4,30 @@ and one-hot DQN on FrozenLake 4x4 against value iteration.
 Run ``python -m rl101.bench.dqn`` (``--seeds 10`` by default; ``--budget 50000`` environment
 steps; ``--no-sb3`` to skip the peer; ``--frozenlake-only``). For each seed ``i``:
 
-* ``rl101``: :func:`~rl101.dqn.dqn` with its defaults (RL Baselines3 Zoo's tuned CartPole-v1
-  settings: 256 x 256 units, Adam 2.3e-3, 128 gradient steps every 256 steps, target copy
-  every 10 steps, epsilon 1 -> 0.04 over 16 % of the budget), ``rng`` from
-  ``np.random.SeedSequence(i)``;
+* ``rl101``: :func:`~rl101.dqn.dqn` with its defaults (``--recipe default``) or one of the
+  named recipes of :data:`RECIPES` (``--recipe zoo``: RL Baselines3 Zoo's tuned CartPole-v1
+  settings, 256 x 256 units, Adam 2.3e-3, 128 gradient steps every 256 steps, target copy
+  every 10 steps, epsilon 1 -> 0.04 over 16 % of the budget; the others change one thing),
+  ``rng`` from ``np.random.SeedSequence(i)``; ``--ablation`` runs every recipe;
 * ``SB3``: ``stable_baselines3.DQN("MlpPolicy", ...)`` with the same zoo settings and
-  ``seed=i`` (a dev-only peer; never imported by rl101 itself);
+  ``seed=i`` (a dev-only peer; never imported by rl101 itself).
 
-both evaluated every ``--eval-every`` steps by the mean undiscounted return of 10 greedy
-episodes on a separate CartPole-v1 (seeded ``10_000 + i``); a run **succeeds** when that mean
-reaches 475 within the budget (training stops there). The table gives, per learner, the
-successes, the steps to 475 of each seed and the time per seed, CPU time of the process (one
-torch thread each; the time to reach 475, or the whole budget) and wall time (which a shared,
-loaded machine inflates).
+Every run trains for the **whole budget** and is evaluated every ``--eval-every`` steps by the
+mean undiscounted return of 10 greedy episodes (the same seeded episodes for both learners and
+every evaluation). Two readings per run:
+
+* **first reach**: the first step at which that evaluation reaches 475 (None if never); the
+  older benchmark stopped training there;
+* **final policy** (the headline): the same evaluation of the network that training ends
+  with; a seed succeeds when it is >= 475. The final network can be worse than an earlier one
+  (the collapse that chapter 8 teaches), so the two readings differ.
+
+Each record keeps the whole evaluation curve ``[(step, mean return), ...]``, CPU seconds of the
+process (one torch thread; in all, and without the evaluations) and CPU seconds per 1,000
+training steps; ``--out FILE`` appends one JSON line per run as it ends, ``--json FILE`` writes
+every record with the command, commit, date, machine and versions (what
+``book/data/dqn-cartpole.json`` holds and the chapter's figure reads), ``--collect`` builds
+that document from ``--out`` files, ``--report`` prints the tables of either.
 """
 
 from __future__ import annotations
@@ -32,13 +43,33 @@ import numpy as np
 from rl101 import dp, dqn
 from rl101.mdp import from_gymnasium
 
-__all__ = ["ZOO", "frozenlake", "main", "run_rl101", "run_sb3"]
+__all__ = ["RECIPES", "ZOO", "collect", "frozenlake", "main", "run_rl101", "run_sb3",
+           "summarise"]
 
 #: RL Baselines3 Zoo, hyperparams/dqn.yml, CartPole-v1
 ZOO = dict(learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000,
            gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
            exploration_fraction=0.16, exploration_final_eps=0.04,
            policy_kwargs=dict(net_arch=[256, 256]))
+
+#: The zoo settings as :func:`rl101.dqn.dqn`'s keyword arguments (its defaults before the
+#: recipe of issue 18), written out so that ``--recipe zoo`` does not move with the defaults.
+ZOO_RL101 = dict(double=False, gamma=0.99, hidden=256, lr=2.3e-3, final_lr=None, batch_size=64,
+                 buffer_size=100_000, learning_starts=1000, train_freq=256, gradient_steps=128,
+                 target_update=10, tau=1.0, exploration_fraction=0.16, final_epsilon=0.04,
+                 loss="huber", max_grad_norm=10.0)
+
+#: The ablation: the zoo recipe, each change alone, and dqn()'s defaults (``"default"``,
+#: no overrides). Polyak: tau = 0.02 every 10 steps, so that between two training phases (256
+#: steps) the target moves 40 % of the way to the online network instead of all of it.
+RECIPES = {
+    "zoo": ZOO_RL101,
+    "double": dict(ZOO_RL101, double=True),
+    "polyak": dict(ZOO_RL101, tau=0.02),
+    "lr-decay": dict(ZOO_RL101, final_lr=0.0),
+    "batch-256": dict(ZOO_RL101, batch_size=256, gradient_steps=32),
+    "default": {},
+}
 THRESHOLD = 475.0
 
 
@@ -94,52 +125,70 @@ class _Clock:
                 "load_start": self.load, "load_end": os.getloadavg()[0]}
 
 
-def run_rl101(seed: int, budget: int, eval_every: int, **overrides) -> dict:
-    """One seed of rl101's DQN (its defaults, or ``overrides``); returns steps to 475 (None if
-    never), wall and CPU seconds (in all, and without the evaluations) and the load average."""
+def _finish(clock: _Clock, curve: list, final: float, budget: int) -> dict:
+    first = next((step for step, score in curve if score >= THRESHOLD), None)
+    out = clock.result(first)
+    out.update(first_reach=first, final=final, final_ok=bool(final >= THRESHOLD),
+               curve=[[int(s), float(v)] for s, v in curve],
+               cpu_per_1k=1000.0 * out["train_cpu"] / budget)
+    return out
+
+
+def run_rl101(seed: int, budget: int, eval_every: int, *, stop_at_first: bool = False,
+              **overrides) -> dict:
+    """One seed of rl101's DQN (its defaults, or ``overrides``), trained for the whole budget
+    (or until the first reach with ``stop_at_first``). Returns ``first_reach`` (steps to the
+    first evaluation >= 475, None if never), ``final`` (the final network's evaluation),
+    ``curve`` (every evaluation), wall and CPU seconds (in all, and without the evaluations),
+    ``cpu_per_1k`` (training CPU seconds per 1,000 steps) and the load average."""
     import torch
     _warm_up()
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    first = []
+    curve = []
 
-    def act_batch(trained):
+    def act_batch(net):
         def act(obs):
             with torch.no_grad():
-                return trained.q_net(torch.as_tensor(obs, dtype=torch.float32)).argmax(1).numpy()
+                return net(torch.as_tensor(obs, dtype=torch.float32)).argmax(1).numpy()
         return act
 
     def check(step, trained):
-        score = clock.evaluation(greedy_mean, act_batch(trained), seed)
-        if score >= THRESHOLD:
-            first.append(step)
-            return StopIteration
-        return score
+        score = clock.evaluation(greedy_mean, act_batch(trained.q_net), seed)
+        curve.append((step, score))
+        return StopIteration if stop_at_first and score >= THRESHOLD else score
 
     clock = _Clock()
-    dqn.dqn(gym.make("CartPole-v1"), n_steps=budget, rng=rng, callback=check,
-            callback_every=eval_every, **overrides)
-    return clock.result(first[0] if first else None)
+    trained = dqn.dqn(gym.make("CartPole-v1"), n_steps=budget, rng=rng, callback=check,
+                      callback_every=eval_every, **overrides)
+    # the callback ran after the last step: its evaluation is the returned network's, unless
+    # keep_best returned an earlier one (then evaluate that one)
+    if trained.info.get("kept") == "best" or not curve or curve[-1][0] != trained.info["steps"]:
+        final = clock.evaluation(greedy_mean, act_batch(trained.q_net), seed)
+    else:
+        final = curve[-1][1]
+    return _finish(clock, curve, final, trained.info["steps"])
 
 
-def run_sb3(seed: int, budget: int, eval_every: int) -> dict:
-    """One seed of Stable-Baselines3's DQN with the zoo settings (one torch thread)."""
+def run_sb3(seed: int, budget: int, eval_every: int, *, stop_at_first: bool = False) -> dict:
+    """One seed of Stable-Baselines3's DQN with the zoo settings (one torch thread), the same
+    readings as :func:`run_rl101`."""
     import torch
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
 
     _warm_up()
-    first = []
+    curve = []
 
     class Check(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps % eval_every:
                 return True
+
             def act(obs):
                 return self.model.predict(obs, deterministic=True)[0]
-            if clock.evaluation(greedy_mean, act, seed) >= THRESHOLD:
-                first.append(self.num_timesteps)
-                return False
-            return True
+            score = clock.evaluation(greedy_mean, act, seed)
+            curve.append((self.num_timesteps, score))
+            return not (stop_at_first and score >= THRESHOLD)
 
     before = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -148,7 +197,12 @@ def run_sb3(seed: int, budget: int, eval_every: int) -> dict:
         model = DQN("MlpPolicy", gym.make("CartPole-v1"), seed=seed, device="cpu", verbose=0,
                     **ZOO)
         model.learn(total_timesteps=budget, callback=Check())
-        out = clock.result(first[0] if first else None)
+        # learn() may train once more after the last callback: evaluate what it returns
+
+        def act(obs):
+            return model.predict(obs, deterministic=True)[0]
+        final = clock.evaluation(greedy_mean, act, seed)
+        out = _finish(clock, curve, final, int(model.num_timesteps))
     finally:
         torch.set_num_threads(before)
     return out
@@ -173,62 +227,153 @@ def frozenlake(seed: int = 0) -> dict:
     return {"optimal": optimal, "seconds": seconds, "cpu": cpu}
 
 
-def _fmt_steps(runs) -> str:
-    return " ".join("-" if r["steps"] is None else f"{r['steps'] // 1000}k" for r in runs)
+def _k(step) -> str:
+    return "-" if step is None else f"{step / 1000:g}k"
 
 
-def table(results: dict, eval_every: int) -> str:
-    """The side-by-side table: ``results`` maps a learner's name to its runs (dicts with
-    ``seed`` and what :func:`run_rl101` returns), in seed order."""
+def summarise(runs: list[dict]) -> dict:
+    """The table's numbers for one learner/recipe: ``runs`` are records of one budget."""
+    first = [r["first_reach"] for r in runs]
+    reached = [f for f in first if f is not None]
+    cpu = [r["cpu"] for r in runs]
+    per_1k = [r["cpu_per_1k"] for r in runs]
+    return {"seeds": [r["seed"] for r in runs], "n": len(runs),
+            "final_ok": sum(r["final_ok"] for r in runs),
+            "first_ok": len(reached),
+            "final": [r["final"] for r in runs], "first_reach": first,
+            "median_first": float(np.median(reached)) if reached else None,
+            "median_final": float(np.median([r["final"] for r in runs])),
+            "median_cpu": float(np.median(cpu)), "max_cpu": float(max(cpu)),
+            "median_cpu_per_1k": float(np.median(per_1k)),
+            "cpu": cpu}
+
+
+def _name(r: dict) -> str:
+    return r["learner"] if r["learner"] != "rl101" else f"rl101:{r.get('recipe', 'default')}"
+
+
+def table(records: list[dict]) -> str:
+    """The side-by-side table of run records (what :func:`run_rl101` returns, with
+    ``learner``, ``recipe``, ``seed``, ``budget``), one row per learner/recipe and budget."""
+    groups: dict = {}
+    for r in records:
+        groups.setdefault((_name(r), r["budget"]), []).append(r)
     lines = []
-    budget = next(iter(results.values()))[0]["budget"]
-    for name, runs in results.items():
-        seeds = [r["seed"] for r in runs]
-        lines.append(f"{name}: seeds {seeds}")
-    lines.append(f"DQN on CartPole-v1: greedy mean return of 10 episodes >= {THRESHOLD:g} within "
-                 f"{budget:,} steps (evaluated every {eval_every:,})")
-    lines.append(f"{'learner':8s} {'successes':>10s} {'median steps':>13s} {'median CPU s':>13s}"
-                 f" {'max CPU s':>10s} {'max train CPU s':>16s} {'median wall s':>14s}"
-                 f" {'load':>10s}  steps to 475 per seed")
-    for name, runs in results.items():
-        ok = [r["steps"] for r in runs if r["steps"] is not None]
-        cpu, wall = [r["cpu"] for r in runs], [r["seconds"] for r in runs]
-        train = [r.get("train_cpu", r["cpu"]) for r in runs]
-        load = [r.get("load_start", np.nan) for r in runs] + [r.get("load_end", np.nan)
-                                                             for r in runs]
-        med = f"{int(np.median(ok)):,}" if ok else "-"
-        lines.append(f"{name:8s} {len(ok):>5d}/{len(runs):<4d} {med:>13s} {np.median(cpu):13.1f} "
-                     f"{max(cpu):10.1f} {max(train):16.1f} {np.median(wall):14.1f} "
-                     f"{np.nanmin(load):4.1f}-{np.nanmax(load):<4.1f}  {_fmt_steps(runs)}")
+    for budget in sorted({b for _, b in groups}):
+        lines.append(f"DQN on CartPole-v1, {budget:,} steps: final policy = mean return of 10 "
+                     f"greedy episodes of the final network >= {THRESHOLD:g}; first reach = "
+                     f"steps to the first evaluation >= {THRESHOLD:g}")
+        lines.append(f"{'learner':18s} {'final>=475':>10s} {'first reach':>11s} "
+                     f"{'med. first':>10s} {'CPU s/seed med/max':>19s} {'CPU s/1k':>8s}  "
+                     f"final return per seed | first reach per seed")
+        for (name, b), runs in groups.items():
+            if b != budget:
+                continue
+            runs = sorted(runs, key=lambda r: r["seed"])
+            m = summarise(runs)
+            med = "-" if m["median_first"] is None else f"{m['median_first']:,.0f}"
+            lines.append(
+                f"{name:18s} {m['final_ok']:>6d}/{m['n']:<3d} {m['first_ok']:>7d}/{m['n']:<3d} "
+                f"{med:>10s} {m['median_cpu']:9.1f}/{m['max_cpu']:<9.1f} "
+                f"{m['median_cpu_per_1k']:8.2f}  "
+                + " ".join(f"{v:.0f}" for v in m["final"]) + " | "
+                + " ".join(_k(f) for f in m["first_reach"]))
+        lines.append(f"seeds: {sorted({r['seed'] for r in records if r['budget'] == budget})}")
     return "\n".join(lines)
 
 
-def _read(path) -> dict:
-    results: dict = {}
+def _records(path) -> list[dict]:
+    """Run records from a JSON-lines file (``--out``) or a JSON document (``--json``)."""
     with open(path) as f:
-        for line in f:
-            if line.strip():
-                r = json.loads(line)
-                results.setdefault(r["learner"], []).append(r)
-    return {k: sorted(v, key=lambda r: r["seed"]) for k, v in results.items()}
+        text = f.read()
+    if text.lstrip().startswith("{") and '"runs"' in text[:2000]:
+        try:
+            return json.loads(text)["runs"]
+        except json.JSONDecodeError:
+            pass
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
+
+
+def _commit() -> str:
+    import subprocess
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=os.path.dirname(os.path.abspath(__file__)),
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def collect(records: list[dict], command: str) -> dict:
+    """The JSON document of a benchmark: its runs, how they were made, and the summaries."""
+    import platform
+
+    import torch
+    try:
+        from importlib.metadata import version
+        sb3 = version("stable_baselines3")
+    except Exception:  # noqa: BLE001 - the peer is optional
+        sb3 = None
+    groups: dict = {}
+    for r in records:
+        groups.setdefault(f"{_name(r)}@{r['budget']}", []).append(r)
+    return {
+        "benchmark": "rl101.bench.dqn",
+        "command": command,
+        "commit": _commit(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores "
+                   f"({platform.processor() or platform.platform()}), shared; one torch thread",
+        "versions": {"torch": torch.__version__, "gymnasium": gym.__version__,
+                     "stable_baselines3": sb3, "numpy": np.__version__},
+        "threshold": THRESHOLD,
+        "recipes": {k: {kk: vv for kk, vv in v.items()} for k, v in RECIPES.items()},
+        "zoo": ZOO,
+        "summary": {k: summarise(sorted(v, key=lambda r: r["seed"]))
+                    for k, v in groups.items()},
+        "runs": records,
+    }
 
 
 def main(argv=None) -> None:
+    import shlex
+    import sys
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--budget", type=int, default=50_000)
     parser.add_argument("--eval-every", type=int, default=1000)
+    parser.add_argument("--recipe", choices=list(RECIPES), action="append",
+                        help="rl101's recipe (repeatable; default: dqn()'s defaults)")
+    parser.add_argument("--ablation", action="store_true", help="every recipe of RECIPES")
+    parser.add_argument("--stop-at-first", action="store_true",
+                        help="stop each run at its first reach (the older benchmark)")
     parser.add_argument("--no-sb3", action="store_true")
     parser.add_argument("--only", choices=["rl101", "SB3"], help="run one learner only")
     parser.add_argument("--frozenlake-only", action="store_true")
     parser.add_argument("--no-frozenlake", action="store_true")
     parser.add_argument("--out", help="append one JSON line per run to this file")
-    parser.add_argument("--report", help="print the table of a file written by --out, and stop")
+    parser.add_argument("--json", help="write every record of this run (or of --collect) "
+                                       "as one JSON document with its metadata")
+    parser.add_argument("--collect", nargs="+", metavar="FILE",
+                        help="read these --out / --json files instead of running")
+    parser.add_argument("--report", help="print the tables of a file written by --out or "
+                                         "--json, and stop")
     args = parser.parse_args(argv)
+    command = "python -m rl101.bench.dqn " + " ".join(shlex.quote(a) for a in
+                                                      (sys.argv[1:] if argv is None else argv))
 
     if args.report:
-        print(table(_read(args.report), args.eval_every))
+        print(table(_records(args.report)))
+        return
+    if args.collect:
+        records = [r for path in args.collect for r in _records(path)]
+        if args.json:
+            doc = collect(records, command)
+            doc["commands"] = sorted({r["command"] for r in records if "command" in r})
+            with open(args.json, "w") as f:
+                json.dump(doc, f, indent=1)
+        print(table(records))
         return
     if not args.no_frozenlake:
         fl = [frozenlake(s) for s in range(3)]
@@ -243,25 +388,36 @@ def main(argv=None) -> None:
         return
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    learners = [("rl101", run_rl101)] + ([] if args.no_sb3 else [("SB3", run_sb3)])
+    recipes = list(RECIPES) if args.ablation else (args.recipe or ["default"])
+    learners = [(f"rl101:{k}", "rl101", k) for k in recipes]
+    if not args.no_sb3:
+        learners.append(("SB3", "SB3", None))
     if args.only:
-        learners = [(n, f) for n, f in learners if n == args.only]
-    results = {name: [] for name, _ in learners}
+        learners = [x for x in learners if x[1] == args.only]
+    records = []
     for seed in seeds:
-        for name, fn in learners:   # interleaved, so that both see the same machine load
-            r = {"learner": name, "seed": seed, "budget": args.budget,
-                 **fn(seed, args.budget, args.eval_every)}
-            results[name].append(r)
+        for name, learner, recipe in learners:  # interleaved: all see the same machine load
+            if learner == "rl101":
+                r = run_rl101(seed, args.budget, args.eval_every,
+                              stop_at_first=args.stop_at_first, **RECIPES[recipe])
+            else:
+                r = run_sb3(seed, args.budget, args.eval_every,
+                            stop_at_first=args.stop_at_first)
+            r = {"learner": learner, "recipe": recipe, "seed": seed, "budget": args.budget,
+                 "eval_every": args.eval_every, "command": command, **r}
+            records.append(r)
             if args.out:
                 with open(args.out, "a") as f:
                     f.write(json.dumps(r) + "\n")
-            print(f"  seed {seed} {name:6s} steps to 475: "
-                  f"{r['steps'] if r['steps'] is not None else 'never':>6}  "
-                  f"{r['seconds']:6.1f} s wall, {r['cpu']:6.1f} s CPU "
-                  f"({r['train_cpu']:5.1f} s training), load {r['load_start']:.1f}"
-                  f"-{r['load_end']:.1f}", flush=True)
+            print(f"  seed {seed} {name:16s} final {r['final']:5.1f} first reach "
+                  f"{_k(r['first_reach']):>5s}  {r['cpu']:6.1f} s CPU ({r['train_cpu']:5.1f} s "
+                  f"training, {r['cpu_per_1k']:.2f} s / 1k steps), {r['seconds']:6.1f} s wall, "
+                  f"load {r['load_start']:.1f}-{r['load_end']:.1f}", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(collect(records, command), f, indent=1)
     print()
-    print(table(results, args.eval_every))
+    print(table(records))
 
 
 if __name__ == "__main__":
