@@ -636,7 +636,12 @@ def dqn(
     Stable-Baselines3's DQN solves it in 50,000 steps): 256 x 256 units, Adam at
     :math:`2.3 \times 10^{-3}`, 128 gradient steps every 256 environment steps,
     :math:`\theta^- \leftarrow \theta` every 10 steps, :math:`\epsilon` from 1 to 0.04 over
-    the first 16 % of the run.
+    the first 16 % of the run; with two changes so that the **final** network holds its
+    policy, not only some network along the way (issue 18; ``python -m rl101.bench.dqn
+    --ablation`` measures each): Double DQN targets (``double=True``; van Hasselt et al.,
+    2016) and a learning rate that decays linearly to 0 over the run (``final_lr=0``, the
+    zoo's ``lin_`` schedules). ``double=False, final_lr=None`` is the zoo's recipe as it is
+    (:data:`rl101.bench.dqn.ZOO_RL101`).
 
     Parameters
     ----------
@@ -651,7 +656,8 @@ def dqn(
         The only source of randomness (network initialisation through a ``torch.Generator``
         seeded from it, exploration, minibatches, the first ``env.reset`` seed).
     double : bool
-        Double DQN targets (:func:`double_dqn_targets`).
+        Double DQN targets (:func:`double_dqn_targets`); default True (before issue 18:
+        False).
     gamma : float
         Discount factor in [0, 1].
     hidden : int or (int, int)
@@ -660,9 +666,9 @@ def dqn(
         Adam's learning rate: a number, or a schedule of the environment step (read at each
         gradient step).
     final_lr : float, optional
-        With a number ``lr``: decay the learning rate linearly from ``lr`` to ``final_lr``
-        (>= 0) over the ``n_steps`` steps (SB3's and the zoo's ``lin_`` schedules). Default None:
-        constant ``lr``.
+        With a number ``lr`` (not read with a schedule): decay the learning rate linearly
+        from ``lr`` to ``final_lr`` (>= 0) over the ``n_steps`` steps (SB3's and the zoo's
+        ``lin_`` schedules). Default 0 (the decay to zero); None: a constant ``lr``.
     batch_size : int
         Minibatch size :math:`B`.
     buffer_size : int
@@ -736,10 +742,7 @@ def dqn(
         _checks.check_positive_int(v, name, "dqn")
     check_non_negative_int(learning_starts, "learning_starts", "dqn")
     tau = _checks.check_unit(tau, "tau", "dqn")
-    if isinstance(lr, Schedule):
-        if final_lr is not None:
-            raise ValueError("dqn: give final_lr only with a number lr (a schedule is "
-                             "already a schedule)")
+    if isinstance(lr, Schedule):     # a schedule is used as it is (final_lr is not read)
         lr_s = as_schedule(lr, name="lr", low=0.0, high=float("inf"), low_open=True)
     else:
         _checks.check_positive(lr, "lr", "dqn")

@@ -416,12 +416,13 @@ def test_learning_rate_schedule_is_read_while_training():
     for a, b in zip(saved[200], _params(t.q_net), strict=True):
         assert_array_equal(a, b)
     # final_lr: a linear decay from lr over the run; final_lr = lr is the constant lr
-    same, const = run(1e-2, final_lr=1e-2), run(1e-2)
+    same, const = run(1e-2, final_lr=1e-2), run(1e-2, final_lr=None)
     assert_array_equal(same.losses, const.losses)
     decayed = run(1e-2, final_lr=0.0)
     assert_array_equal(decayed.losses[:1], const.losses[:1])   # lr(50) differs by 1/6 only
     assert not np.array_equal(decayed.losses, const.losses)
-    for bad in (dict(final_lr=-1.0), dict(final_lr=0.1), dict(lr=frozen, final_lr=0.0)):
+    assert_array_equal(run(1e-2).losses, decayed.losses)        # the default decays to 0
+    for bad in (dict(final_lr=-1.0), dict(final_lr=0.1)):
         with pytest.raises(ValueError, match="final_lr"):
             dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0),
                     **{"lr": 1e-2, **bad})

@@ -146,7 +146,7 @@ def _max_bias_estimate(double: bool, seed: int) -> float:
     dqn.dqn(MaxBias(), n_steps=700, rng=_rng(seed), double=double, gamma=1.0, hidden=32,
             lr=3e-2, batch_size=32, buffer_size=60, learning_starts=60, train_freq=2,
             gradient_steps=1, target_update=60, loss="mse", epsilon=1.0, callback=record,
-            callback_every=20)
+            callback_every=20, final_lr=None)   # a constant lr (dqn's default decays it)
     return float(np.mean(seen))
 
 

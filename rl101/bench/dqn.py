@@ -286,11 +286,12 @@ def _records(path) -> list[dict]:
     """Run records from a JSON-lines file (``--out``) or a JSON document (``--json``)."""
     with open(path) as f:
         text = f.read()
-    if text.lstrip().startswith("{") and '"runs"' in text[:2000]:
-        try:
-            return json.loads(text)["runs"]
-        except json.JSONDecodeError:
-            pass
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError:
+        doc = None                       # several lines: one record each
+    if isinstance(doc, dict):
+        return doc["runs"] if "runs" in doc else [doc]
     return [json.loads(line) for line in text.splitlines() if line.strip()]
 
 
