@@ -318,11 +318,14 @@ def collect(records: list[dict], command: str) -> dict:
     groups: dict = {}
     for r in records:
         groups.setdefault(f"{_name(r)}@{r['budget']}", []).append(r)
+    dates = sorted(r["date"] for r in records if "date" in r)
+    now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     return {
         "benchmark": "rl101.bench.dqn",
         "command": command,
         "commit": _commit(),
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "date": (dates[0] if dates[0] == dates[-1] else f"{dates[0]} to {dates[-1]}")
+        if dates else now,
         "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores "
                    f"({platform.processor() or platform.platform()}), shared; one torch thread",
         "versions": {"torch": torch.__version__, "gymnasium": gym.__version__,
@@ -405,7 +408,8 @@ def main(argv=None) -> None:
                 r = run_sb3(seed, args.budget, args.eval_every,
                             stop_at_first=args.stop_at_first)
             r = {"learner": learner, "recipe": recipe, "seed": seed, "budget": args.budget,
-                 "eval_every": args.eval_every, "command": command, **r}
+                 "eval_every": args.eval_every, "command": command,
+                 "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), **r}
             records.append(r)
             if args.out:
                 with open(args.out, "a") as f:
