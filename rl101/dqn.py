@@ -749,7 +749,10 @@ def dqn(
         if final_lr is None:
             lr_s = as_schedule(float(lr), name="lr", low=0.0, high=float("inf"), low_open=True)
         else:
-            if not _checks._is_real(final_lr) or not 0.0 <= float(final_lr):
+            if not _checks._is_real(final_lr):
+                raise TypeError(f"dqn: final_lr must be a number >= 0 or None; got "
+                                f"{final_lr!r}")
+            if not 0.0 <= float(final_lr):
                 raise ValueError(f"dqn: final_lr must be a number >= 0; got {final_lr!r}")
             if final_lr > lr:
                 raise ValueError(f"dqn: final_lr ({final_lr}) must not exceed lr ({lr})")

@@ -426,6 +426,8 @@ def test_learning_rate_schedule_is_read_while_training():
         with pytest.raises(ValueError, match="final_lr"):
             dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0),
                     **{"lr": 1e-2, **bad})
+    with pytest.raises(TypeError, match="final_lr"):
+        dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0), final_lr="zero")
 
 
 def test_loop_calls_the_tested_loss(monkeypatch):

@@ -50,7 +50,10 @@ __all__ = ["ZOO_MOUNTAINCAR", "Discretise", "main", "run_dqn", "run_sb3", "run_t
 #: by the widths of the experiment)
 ZOO_MOUNTAINCAR = dict(lr=4e-3, batch_size=128, buffer_size=10_000, learning_starts=1000,
                        gamma=0.98, target_update=600, train_freq=16, gradient_steps=8,
-                       exploration_fraction=0.2, final_epsilon=0.07)
+                       exploration_fraction=0.2, final_epsilon=0.07,
+                       # the zoo's recipe as it is (dqn()'s defaults add Double DQN and a
+                       # decaying learning rate since issue 18; the page's table used neither)
+                       double=False, final_lr=None)
 
 
 class Discretise(gym.ObservationWrapper):
