@@ -430,6 +430,43 @@ def test_learning_rate_schedule_is_read_while_training():
         dqn.dqn(_Constant(False), n_steps=10, rng=np.random.default_rng(0), final_lr="zero")
 
 
+def test_loop_equals_the_algorithm_written_out_by_hand():
+    """One state, one action: every minibatch is the same transition (x = 1, a = 0, r = 1,
+    x' = 1, not terminal), so the loop's arithmetic can be replayed step by step from the
+    tested units -- Adam with zero_grad, gradient clipping (0.05: it binds), the learning rate
+    decaying linearly to 0 over n_steps, a target copy every 20 steps. A dropped zero_grad or
+    clip, a wrong decay length or target cadence changes the losses."""
+    n, gamma, lr, clip = 120, 0.5, 1e-2, 0.05
+    kw = dict(hidden=16, lr=lr, final_lr=0.0, batch_size=8, learning_starts=30, train_freq=3,
+              gradient_steps=2, target_update=20, loss="mse", epsilon=0.0, max_grad_norm=clip,
+              double=False)
+    t = dqn.dqn(_Constant(False), n_steps=n, rng=np.random.default_rng(9), gamma=gamma, **kw)
+    q_net = _initial_net(9)
+    target = _initial_net(9)
+    opt = dqn._adam(q_net.parameters(), lr)
+    one = np.ones((8, 1), dtype=np.float32)
+    batch = (one, np.zeros(8, dtype=np.int64), np.ones(8, dtype=np.float32), one,
+             np.zeros(8, dtype=np.float32))
+    losses, clipped = [], 0
+    for step in range(n):
+        if step + 1 >= 30 and (step + 1) % 3 == 0:
+            for g in opt.param_groups:
+                g["lr"] = lr * (1 - step / n)
+            for _ in range(2):
+                value = dqn.dqn_loss(q_net, target, batch, gamma, loss="mse")
+                opt.zero_grad()
+                value.backward()
+                clipped += float(torch.nn.utils.clip_grad_norm_(q_net.parameters(), clip)) > clip
+                opt.step()
+                losses.append(value.item())
+        if (step + 1) % 20 == 0:
+            dqn.hard_update(target, q_net)
+    assert clipped > 0                       # the clip binds, so dropping it shows
+    assert_allclose(t.losses, losses, rtol=1e-5, atol=1e-7)
+    for a, b in zip(_params(t.q_net), _params(q_net), strict=True):
+        assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_loop_calls_the_tested_loss(monkeypatch):
     """dqn() computes every gradient step's loss with dqn_loss (what the unit tests check),
     with the loop's double / loss / importance weights, and feeds its TD errors to the
