@@ -317,7 +317,7 @@ FEEDBACK = [
     ("each field drawn with its own indices (transitions torn apart)",
      ["Store the five fields of a transition in the same slot"], []),
     ("always the most recent transitions, not a random minibatch",
-     ["are not the statement's draws"], []),
+     ["Two different seeds drew the same minibatches"], []),
     ("missing done mask (bootstraps from terminal states)",
      ["a terminal transition's target is its reward alone"], []),
     ("done mask inverted", ["the mask is inverted"], []),
