@@ -1,12 +1,15 @@
-"""The deep chapters' pages (7-11) use the intro's notation table: one symbol per meaning.
+"""The deep chapters (7-11) use the intro's notation table: one symbol per meaning.
 
-Greps the math of ``book/07..11-*.md`` for symbols the table retires. A quotation may still
-use a deck's or a paper's symbol, with a translation: such lines carry the words "our" or
-"Gymnasium" or "S&B" next to it, and are allowed.
+Greps the math of ``book/07..11-*.md`` and of the markdown cells of the exercise notebooks
+``course/source/07..11-*/*.ipynb`` for symbols the table retires. A quotation may still use
+a deck's or a paper's symbol, with a translation: such lines carry the words "our" or
+"Gymnasium" or "S&B" next to it, or quote the deck (a "store the transitions" quotation of
+the Aguzzi deck), and are allowed.
 """
 
 from __future__ import annotations
 
+import json
 import re
 
 import pytest
@@ -14,6 +17,8 @@ from conftest import ROOT
 
 PAGES = sorted((ROOT / "book").glob("[01][0-9]-*.md"))
 DEEP = [p for p in PAGES if 7 <= int(p.name[:2]) <= 11]
+NOTEBOOKS = sorted(p for p in (ROOT / "course" / "source").glob("[01][0-9]-*/*.ipynb")
+                   if 7 <= int(p.parent.name[:2]) <= 11 and p.stem == p.parent.name)
 
 # (pattern in the page's math, what to write instead)
 RETIRED = [
@@ -27,10 +32,15 @@ RETIRED = [
     (r"\\mathrm\{Dir\}\(\\alpha\)", r"the Dirichlet concentration is \nu"),
     (r"p_i\^\\alpha", r"the priority exponent is \omega"),
     (r"\\dot\\theta", r"the pendulum's angle is \psi"),
+    (r"\bG_t\b|\bG\^\{?\(|G\^\\lambda", r"the return is \zeta_t (\zeta_t^{(n)}, \zeta_t^\lambda)"),
+    (r"\b[QNWUV]\(s\b|\(s, a\)|\bs'|\bs_[0-9t]\b", "a state (a tree node too) is x"),
+    (r"\bP\(x(_[0-9t])?, a\)", "the search's prior is p(x, a); P is the transition function"),
+    (r"\\tau\\?,? ?\\theta \+|\(1 - \\tau\)\\?,? ?\\theta\^-", r"the Polyak rate is \xi"),
 ]
 
 MATH = re.compile(r"\$\$[\s\S]*?\$\$|\$[^$\n]+?\$")
-ALLOWED = ("our ", "Gymnasium", "S&B", "Sutton & Barto write")
+ALLOWED = ("our ", "Gymnasium", "S&B", "Sutton & Barto write", "store the transitions",
+           "sample them randomly", "the index of the state")
 
 
 def _math_lines(text: str):
@@ -43,9 +53,7 @@ def test_there_are_deep_pages():
     assert [p.name[:2] for p in DEEP] == ["07", "08", "09", "10", "11"]
 
 
-@pytest.mark.parametrize("page", DEEP, ids=lambda p: p.name)
-def test_no_retired_symbol(page):
-    text = page.read_text(encoding="utf-8")
+def _retired(text: str) -> list[str]:
     found = []
     for math, line in _math_lines(text):
         if any(word in line for word in ALLOWED):
@@ -53,11 +61,44 @@ def test_no_retired_symbol(page):
         for pattern, instead in RETIRED:
             if re.search(pattern, math):
                 found.append(f"{math.strip()[:60]!r}: {instead}")
+    return found
+
+
+def _prose(text: str) -> str:
+    """A page without its code cells (code names such as ``P`` or ``s`` are not maths)."""
+    return re.sub(r"```\{code-cell\}[\s\S]*?```", "", text)
+
+
+@pytest.mark.parametrize("page", DEEP, ids=lambda p: p.name)
+def test_no_retired_symbol(page):
+    found = _retired(_prose(page.read_text(encoding="utf-8")))
     assert not found, f"{page.name} uses retired symbols:\n" + "\n".join(found)
+
+
+def test_there_are_deep_notebooks():
+    assert [p.parent.name[:2] for p in NOTEBOOKS] == ["07", "08", "09", "10", "11"]
+
+
+@pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_markdown_has_no_retired_symbol(notebook):
+    cells = json.loads(notebook.read_text(encoding="utf-8"))["cells"]
+    text = "\n\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+    found = _retired(text)
+    assert not found, f"{notebook.name}'s markdown uses retired symbols:\n" + "\n".join(found)
+
+
+@pytest.mark.parametrize("pattern, instead", RETIRED[-4:])
+def test_the_new_patterns_catch_what_they_retire(pattern, instead):
+    # each pattern added for the notebooks fires on the symbol it retires (a test that can fail)
+    examples = {"the return": "$G_t - V(x_t)$", "a state": "$N(s, a)$",
+                "the search's prior": "$c\\, P(x, a)$",
+                "the Polyak": "$\\theta^- \\leftarrow \\tau\\, \\theta + (1 - \\tau)\\, \\theta^-$"}
+    example = next(v for k, v in examples.items() if instead.startswith(k))
+    assert _retired(example), f"{pattern!r} does not match {example!r}"
 
 
 def test_intro_table_names_the_deep_symbols():
     intro = (ROOT / "book" / "intro.md").read_text(encoding="utf-8")
     for symbol in (r"\boldsymbol\phi(x)", r"\theta^-", r"\xi", r"\omega", r"\nu", r"\psi",
-                   r"\zeta_t^{(n)}", r"\zeta_t^\lambda"):
+                   r"\zeta_t^{(n)}", r"\zeta_t^\lambda", r"p(x, a)"):
         assert symbol in intro, f"the intro's notation table does not define {symbol}"
