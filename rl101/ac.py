@@ -125,7 +125,7 @@ def n_step_returns(reward, next_value, terminated, done, *, gamma: float,
                    n: int | None) -> np.ndarray:
     r"""The n-step returns of a rollout (Sutton & Barto, section 7.1):
 
-    .. math:: G_t^{(n)} = \sum_{k=0}^{m-1} \gamma^k r_{t+k}
+    .. math:: \zeta_t^{(n)} = \sum_{k=0}^{m-1} \gamma^k r_{t+k}
               + \gamma^{m} (1 - d_{t+m-1})\, V(x_{t+m})
 
     where :math:`m \le n` stops early at the end of the episode (``done``) or of the rollout;
@@ -167,9 +167,9 @@ def gae(reward, value, next_value, terminated, done, *, gamma: float,
     with :math:`\delta_t` from :func:`td_errors` and the sum cut at the end of each episode
     (``done``: terminated or truncated) and at the end of the rollout. :math:`\lambda = 0`
     gives :math:`\delta_t` (one-step, low variance, biased by :math:`V`); :math:`\lambda = 1`
-    gives :math:`G_t - V(x_t)` with :math:`G_t` the Monte Carlo return (unbiased, high
+    gives :math:`\zeta_t - V(x_t)` with :math:`\zeta_t` the Monte Carlo return (unbiased, high
     variance); in general :math:`\hat A_t + V(x_t)` is the :math:`\lambda`-return
-    :math:`G_t^\lambda = (1-\lambda)\sum_n \lambda^{n-1} G_t^{(n)}` of chapter 6 (Sutton &
+    :math:`\zeta_t^\lambda = (1-\lambda)\sum_n \lambda^{n-1} \zeta_t^{(n)}` of chapter 6 (Sutton &
     Barto, section 12.1), the critic's target in PPO. A truncated last step bootstraps
     through :math:`\delta_t`; a terminated one does not.
 
@@ -271,12 +271,13 @@ def sac_targets(reward, next_q1, next_q2, next_log_prob, terminated, *, gamma: f
     r"""SAC's soft Bellman targets (Haarnoja et al., 2018; clipped double Q of Fujimoto et
     al., 2018):
 
-    .. math:: y = r + \gamma (1 - d)\Bigl(\min_{i=1,2} Q_{\bar w_i}(x', a')
-              - \alpha \log \pi_\theta(a' \mid x')\Bigr), \qquad a' \sim \pi_\theta(\cdot
+    .. math:: y = r + \gamma (1 - d)\Bigl(\min_{i=1,2} Q_{w_i^-}(x', a')
+              - \beta \log \pi_\theta(a' \mid x')\Bigr), \qquad a' \sim \pi_\theta(\cdot
               \mid x')
 
     The minimum of the two target critics fights the overestimation that a max (or an
-    actor climbing one critic) causes; :math:`-\alpha\log\pi` is an entropy **bonus**
+    actor climbing one critic) causes; :math:`-\beta\log\pi` (:math:`\beta` the temperature,
+    the argument ``alpha``) is an entropy **bonus**
     (rare actions, large :math:`-\log\pi`, raise the target). A truncated step has
     ``terminated = 0`` and bootstraps. Shapes: all (B,) -> (B,); returned without graph.
     """
@@ -949,21 +950,21 @@ def sac(
 
     * critics: :math:`\min_w \sum_i (Q_{w_i}(x, a) - y)^2` with :math:`y` from
       :func:`sac_targets` -- the **min of two target critics** minus
-      :math:`\alpha\log\pi(a' \mid x')`, :math:`a' \sim \pi(\cdot \mid x')`;
-    * actor: :math:`\min_\theta\ \mathbb E\bigl[\alpha \log\pi_\theta(\tilde a \mid x) -
+      :math:`\beta\log\pi(a' \mid x')`, :math:`a' \sim \pi(\cdot \mid x')`;
+    * actor: :math:`\min_\theta\ \mathbb E\bigl[\beta \log\pi_\theta(\tilde a \mid x) -
       \min_i Q_{w_i}(x, \tilde a)\bigr]`, :math:`\tilde a` reparameterised (the gradient
       goes through the action into the critic; only the actor's parameters step);
-    * temperature (``alpha=None``): :math:`\min_{\log\alpha} -\log\alpha\,(\log\pi +
-      \bar{\mathcal H})`, :math:`\bar{\mathcal H} = -\dim\mathcal A` -- raises :math:`\alpha`
+    * temperature :math:`\beta` (``alpha=None``): :math:`\min_{\log\beta} -\log\beta\,(\log\pi +
+      \bar{\mathcal H})`, :math:`\bar{\mathcal H} = -\dim\mathcal A` -- raises :math:`\beta`
       when the policy's entropy falls below the target;
-    * targets: Polyak averages :math:`\bar w \leftarrow \tau w + (1 - \tau) \bar w`
+    * targets: Polyak averages :math:`w^- \leftarrow \xi w + (1 - \xi) w^-`
       (:func:`rl101.dqn.polyak_update`).
 
     DDPG (Lillicrap et al., 2016; the RL 101 deck's review question 8) is the deterministic
     ancestor: one critic, a deterministic actor :math:`\mu_\theta(x)` climbing
     :math:`Q(x, \mu_\theta(x))`, Gaussian noise to explore, the same Polyak targets.
     Defaults: RL Baselines3 Zoo's SAC on Pendulum-v1 (learning rate :math:`10^{-3}`,
-    256 x 256, batch 256, :math:`\tau = 0.005`, automatic :math:`\alpha`).
+    256 x 256, batch 256, :math:`\xi` = ``tau`` = 0.005, automatic :math:`\beta`).
 
     Returns :class:`Trained` (``actor`` a :class:`SquashedGaussianActor`, ``critic`` the two
     Q-networks; ``info["alpha"]`` the temperature after each update).

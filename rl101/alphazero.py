@@ -3,7 +3,7 @@ r"""AlphaZero: Monte Carlo tree search with PUCT, a policy-value network, and se
 The pieces, in the order of chapter 11 (the games are :mod:`rl101.envs.games`):
 
 * :func:`puct_scores` -- the Lecture 13 deck's selection rule
-  :math:`Q(s, a) + c_\text{puct} P(s, a) \sqrt{\sum_b N(s, b)} / (1 + N(s, a))`, illegal moves
+  :math:`Q(x, a) + c_\text{puct}\, p(x, a) \sqrt{\sum_b N(x, b)} / (1 + N(x, a))`, illegal moves
   masked; :func:`select_action` applies it (the rule at an unvisited node included);
 * :func:`backup` -- the negamax backup along a path: :math:`N \mathrel{+}= 1`,
   :math:`W \mathrel{+}= \pm v` with the sign alternating per ply, :math:`Q = W / N` (the deck's
@@ -11,7 +11,7 @@ The pieces, in the order of chapter 11 (the games are :mod:`rl101.envs.games`):
 * :func:`visit_policy` -- play by visit counts with a temperature, :math:`\pi(a) \propto
   N(a)^{1/\tau}` (:math:`\tau \to 0`: the argmax, ties uniform);
 * :func:`dirichlet_noise` -- the root's exploration noise :math:`(1 - \epsilon) P + \epsilon
-  \eta`, :math:`\eta \sim \mathrm{Dir}(\alpha)` over the legal moves;
+  \eta`, :math:`\eta \sim \mathrm{Dir}(\nu)` over the legal moves (:math:`\nu` = ``alpha``);
 * :func:`mcts_python` -- a straightforward search with one Python object per node (the
   readable reference, and the speed baseline); with ``rollout=True`` it is the **pure MCTS**
   the chapter starts from (a uniform prior, leaves valued by random playouts);
@@ -60,7 +60,7 @@ __all__ = [
 def puct_scores(Q, N, P, c_puct: float, legal=None) -> np.ndarray:
     r"""The PUCT score of every move of one node (or a batch of nodes, the moves last):
 
-    .. math:: Q(s, a) + c_\text{puct}\, P(s, a)\, \frac{\sqrt{\sum_b N(s, b)}}{1 + N(s, a)}
+    .. math:: Q(x, a) + c_\text{puct}\, p(x, a)\, \frac{\sqrt{\sum_b N(x, b)}}{1 + N(x, a)}
 
     as the Lecture 13 deck gives it (Silver et al., 2017). ``Q``, ``N``, ``P``: ``(..., A)``;
     ``legal``: bool ``(..., A)`` or ``None`` (all legal); illegal moves score ``-inf``.
@@ -105,7 +105,7 @@ def select_action(Q, N, P, c_puct: float, legal=None) -> int:
 
 def backup(N: np.ndarray, W: np.ndarray, path, value: float) -> None:
     r"""The negamax backup, in place: for every edge ``(node, a)`` of ``path`` (root first),
-    :math:`N(s, a) \mathrel{+}= 1` and :math:`W(s, a) \mathrel{+}= \sigma\, v`, where ``value``
+    :math:`N(x, a) \mathrel{+}= 1` and :math:`W(x, a) \mathrel{+}= \sigma\, v`, where ``value``
     :math:`v` is the leaf's value **for the player to move at the leaf** and
     :math:`\sigma = -1` on the last edge (its mover is the leaf mover's opponent), alternating
     per ply up to the root. Then :math:`Q = W / N` is the running mean of the deck,
@@ -149,7 +149,8 @@ def visit_policy(N, tau: float) -> np.ndarray:
 def dirichlet_noise(P, legal, alpha: float, epsilon: float,
                     rng: np.random.Generator) -> np.ndarray:
     r"""The root's exploration noise: :math:`(1 - \epsilon) P + \epsilon \eta`,
-    :math:`\eta \sim \mathrm{Dir}(\alpha, \dots, \alpha)` over the legal moves (0 elsewhere).
+    :math:`\eta \sim \mathrm{Dir}(\nu, \dots, \nu)` (:math:`\nu` = ``alpha``) over the legal
+    moves (0 elsewhere).
 
     ``P``, ``legal``: ``(..., A)``. AlphaZero: :math:`\epsilon = 0.25`, :math:`\alpha` = 0.3
     (chess), 0.03 (Go), about 10 / (typical number of legal moves).
