@@ -30,7 +30,8 @@ def test_full_dqn_is_rl101_dqn_step_for_step():
                   learning_starts=S["learning_starts"], train_freq=1, gradient_steps=1,
                   target_update=S["target_update"],
                   exploration_fraction=S["exploration_fraction"],
-                  final_epsilon=S["final_epsilon"])
+                  final_epsilon=S["final_epsilon"],
+                  double=False, final_lr=None)  # the zoo's recipe, as the ablation's DQN
     # same seed, same units, same order of random draws: the same network to float precision
     np.testing.assert_allclose(mine["q_probe"][-1][1],
                                _probe_q(ref.q_net, probe).max(axis=1).mean(), rtol=1e-6)
