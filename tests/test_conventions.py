@@ -528,3 +528,29 @@ def test_one_definition_of_each_shared_piece():
     assert dqn.ReplayBuffer is _deep.ReplayBuffer and dqn.evaluate is ac.evaluate
     for module in (pg, ac, az):
         assert module.Trained is _deep.Trained, module.__name__
+
+
+def test_the_kernel_view_withholds_every_file_of_the_deep_packages(tmp_path):
+    """The grading kernel's copy of rl101 replaces every function body of the reference
+    modules by a raise: for the split packages (fa/, ac/, alphazero/) that is every file, and
+    the shared layers (_deep.py, _units.py) too. Checked on the built view's sources."""
+    import ast
+    from pathlib import Path
+
+    from rl101.instructor import kernel_view
+
+    kernel_view.build(kernel_view.package_dir(), tmp_path / "rl101")
+    view = tmp_path / "rl101"
+    files = [p for pkg in ("fa", "ac", "alphazero") for p in (view / pkg).glob("*.py")]
+    files += [view / "_deep.py", view / "_units.py"]
+    assert len(files) >= 16
+    n_functions = 0
+    for path in files:
+        for node in ast.walk(ast.parse(Path(path).read_text())):
+            if isinstance(node, ast.FunctionDef):
+                n_functions += 1
+                body = [s for s in node.body if not (isinstance(s, ast.Expr) and
+                                                     isinstance(s.value, ast.Constant))]
+                assert len(body) == 1 and isinstance(body[0], ast.Raise), \
+                    f"{path.name}: {node.name} keeps its body in the kernel view"
+    assert n_functions > 100

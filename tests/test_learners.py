@@ -485,3 +485,204 @@ def test_one_error_rule_across_the_deep_modules():
                  lambda: ac.sac(Target(), n_steps=1, rng=_rng(), alpha=-1.0)):
         with pytest.raises(ValueError):
             call()
+
+
+# -- tests added from the mutation report (rl101.bench.mutation): each kills a surviving mutant
+class _Line(gym.Env):
+    """A deterministic line: x = 0, 1/4, 1/2, ... (a Box observation); every step earns -1
+    (action 0) or -2 (action 1); the episode terminates after ``n`` steps."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self, n=3):
+        self.n = n
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.0]), {}
+
+    def step(self, a):
+        self.t += 1
+        return np.array([self.t / 4]), -1.0 - int(a), self.t >= self.n, False, {}
+
+
+def test_semi_gradient_sarsa_matches_the_update_written_out():
+    """Greedy (epsilon = 0) from weights without ties: the actions, hence the whole episode,
+    are determined; the weights must be those of the update written with explicit loops
+    (w[a, i] += alpha * delta for each active tile, repeated tiles counted each time), and
+    the recorded length the number of steps."""
+    tiles = fa.TileCoder([0.0], [1.0], 4, 3)
+    w0 = np.random.default_rng(5).normal(size=(2, tiles.n_features))
+    alpha, gamma = 0.1, 0.9
+    res = fa.semi_gradient_sarsa(_Line(3), tiles, n_episodes=2, alpha=alpha, gamma=gamma,
+                                 epsilon=0.0, rng=np.random.default_rng(0), w0=w0)
+    w = w0.copy()
+    lengths = []
+    for _ in range(2):
+        env = _Line(3)
+        obs, _ = env.reset()
+        idx = tiles.active(obs)
+        a = int(np.argmax(w[:, idx].sum(axis=1)))
+        n = 0
+        while True:
+            obs2, r, term, _, _ = env.step(a)
+            n += 1
+            q = w[a, idx].sum()
+            if term:
+                delta = r - q
+            else:
+                idx2 = tiles.active(obs2)
+                a2 = int(np.argmax(w[:, idx2].sum(axis=1)))
+                delta = r + gamma * w[a2, idx2].sum() - q
+            for i in idx:
+                w[a, i] += alpha * delta
+            if term:
+                break
+            idx, a = idx2, a2
+        lengths.append(n)
+    assert_allclose(res.w, w, atol=1e-12)
+    assert_array_equal(res.history["length"], lengths)
+
+
+def test_self_play_plays_the_most_visited_move_after_the_temperature_moves():
+    """After ``temperature_moves`` plies the move is the most visited one (tau -> 0; ties at
+    random), while the recorded targets stay the tau = 1 visit distributions. With
+    temperature_moves = 0 and a uniform evaluator, every move of 20 games is checked; a
+    self-play that kept sampling from tau = 1 plays a less visited move in one of these
+    ~95 positions with probability close to 1 (the visit counts of 12 simulations are
+    spread over several moves at the first plies)."""
+    game = games.TicTacToe()
+    data = az.self_play(game, az.uniform_evaluator(game), n_games=20, n_simulations=12,
+                        rng=np.random.default_rng(0), temperature_moves=0,
+                        dirichlet_alpha=None)
+    start = np.concatenate([[0], np.cumsum(data.lengths)])
+    checked = 0
+    for g in range(len(data.lengths)):
+        for k in range(start[g], start[g + 1] - 1):
+            state, nxt = tuple(data.states[k]), tuple(data.states[k + 1])
+            played = [a for a in game.legal_moves(state) if game.play(state, a) == nxt]
+            assert len(played) == 1
+            pi = data.pi[k]
+            assert pi[played[0]] == pi.max(), (g, k, pi)
+            checked += 1
+    assert checked > 80
+    # z is the outcome for the player to move: the first position of a game is the first
+    # player's, so its z is the game's outcome; then the sign alternates per ply
+    for g in range(len(data.lengths)):
+        z = data.z[start[g]:start[g + 1]]
+        assert z[0] == data.outcomes[g]
+        assert_array_equal(z[1:], -z[:-1])
+    assert set(np.unique(data.outcomes)) <= {-1.0, 0.0, 1.0}
+
+
+class _Constant(gym.Env):
+    """One observation, reward 1 per step, never terminates (a time limit cuts it)."""
+
+    observation_space = gym.spaces.Box(1.0, 1.0, (1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.ones(1, dtype=np.float32), {}
+
+    def step(self, a):
+        return np.ones(1, dtype=np.float32), 1.0, False, False, {}
+
+
+def test_reinforce_bootstraps_the_baseline_after_a_time_limit():
+    """Episodes of 3 steps cut by a time limit, reward 1, gamma = 0.5, one observation: with
+    the returns-to-go completed by v(x_T), the baseline's fixed point is
+    V = 1 / (1 - gamma) = 2; without (bootstrap_truncated=False) it is the mean of the
+    returns-to-go (1.75 + 1.5 + 1) / 3 = 1.417. 400 episodes, seeded."""
+    def run(bootstrap):
+        env = gym.wrappers.TimeLimit(_Constant(), max_episode_steps=3)
+        t = pg.reinforce(env, n_episodes=400, rng=np.random.default_rng(0), gamma=0.5,
+                         hidden=8, lr=1e-3, lr_value=3e-2, bootstrap_truncated=bootstrap)
+        return t.value(np.ones(1, dtype=np.float32))
+
+    assert run(True) == pytest.approx(2.0, abs=0.15)
+    assert run(False) == pytest.approx(17 / 12, abs=0.15)
+    t = pg.reinforce(gym.wrappers.TimeLimit(_Constant(), max_episode_steps=3), n_episodes=3,
+                     rng=np.random.default_rng(0), hidden=8)
+    assert {"steps", "episodes", "seconds", "evaluations"} <= set(t.info)
+    assert t.info["episodes"] == 3 and t.info["steps"] == 9 and len(t.losses) == 3
+
+
+def test_reinforce_subtracts_the_baseline_in_the_policy_step():
+    """Every action earns the same reward (1 per step, 2 steps, gamma = 1): once the baseline
+    has learned V = G, the policy loss -(G - V) log pi is ~0, while without a baseline it
+    stays -G_t log pi, averaged over the steps ~ 1.5 log 2 = 1.04 for a near-uniform policy.
+    The recorded losses of the last 100 of 300 episodes (measured: < 0.3 with, 1.04
+    without)."""
+    def last_losses(baseline):
+        env = gym.wrappers.TimeLimit(_Constant(), max_episode_steps=2)
+        t = pg.reinforce(env, n_episodes=300, rng=np.random.default_rng(1), gamma=1.0,
+                         hidden=8, lr=1e-3, lr_value=5e-2, baseline=baseline,
+                         bootstrap_truncated=False)
+        return float(np.abs(t.losses[-100:]).mean())
+
+    assert last_losses(True) < 0.3
+    assert last_losses(False) > 0.7
+
+
+@pytest.mark.parametrize("discount_actor", [True, False])
+def test_deck_update_actor_step_is_the_discounted_reinforce_step(discount_actor):
+    """reinforce_with_critic's actor step on K = 2 episodes, written out: the loss
+    -(1/K) sum_k sum_t gamma^t (G_{k,t} - V(x_{k,t})) log pi(a_{k,t} | x_{k,t}) (gamma^t only
+    with discount_actor), one SGD step; the critic is left alone (critic_epochs = 0)."""
+    from rl101 import _deep
+    from rl101.ac.episodic import _deck_update
+
+    g = _deep.torch_generator(np.random.default_rng(0))
+    actor, critic = _deep.MLP(3, 2, 8, generator=g), _deep.MLP(3, 1, 8, generator=g)
+    rng = np.random.default_rng(1)
+    batch = []
+    for T in (3, 2):
+        xs = rng.normal(size=(T, 3)).astype(np.float32)
+        batch.append((xs, rng.integers(2, size=T), rng.normal(size=T),
+                      rng.normal(size=(T, 3)).astype(np.float32), np.zeros(T)))
+    gamma = 0.8
+    ref = [p.detach().clone().requires_grad_(True) for p in actor.parameters()]
+    before_critic = [p.detach().clone() for p in critic.parameters()]
+    loss = 0.0
+    for xs, acts, rews, _, _ in batch:
+        T = len(rews)
+        G = torch.tensor([sum(gamma**(j - t) * rews[j] for j in range(t, T)) for t in range(T)])
+        x = torch.from_numpy(xs)
+        with torch.no_grad():
+            adv = G.float() - critic(x)[:, 0]
+        logits = torch.func.functional_call(actor, dict(zip(
+            [n for n, _ in actor.named_parameters()], ref, strict=True)), (x,))
+        logp = torch.log_softmax(logits, -1)[torch.arange(T), torch.from_numpy(acts)]
+        disc = gamma ** torch.arange(T, dtype=torch.float32) if discount_actor else 1.0
+        loss = loss - (disc * adv * logp).sum()
+    (loss / len(batch)).backward()
+    opt_a = torch.optim.SGD(actor.parameters(), lr=0.1)
+    opt_c = torch.optim.SGD(critic.parameters(), lr=0.1)
+    out = _deck_update(batch, actor, critic, opt_a, opt_c, gamma, 0, discount_actor)
+    assert out == pytest.approx(float(loss.detach() / len(batch)), rel=1e-5)
+    for p, r in zip(actor.parameters(), ref, strict=True):
+        assert_allclose(p.detach().numpy(), (r - 0.1 * r.grad).detach().numpy(), atol=1e-6)
+    for p, b in zip(critic.parameters(), before_critic, strict=True):
+        assert torch.equal(p.detach(), b)
+
+
+def test_the_loops_name_themselves_and_the_argument_in_their_errors():
+    """A failing call says which function and which argument ("reinforce: lr must be ...")."""
+    from rl101 import _units
+
+    env = gym.wrappers.TimeLimit(_Constant(), max_episode_steps=2)
+    rng = np.random.default_rng(0)
+    for kw, arg in (({"lr": -1.0}, "lr"), ({"beta": "x"}, "beta"), ({"max_steps": 0},
+                                                                        "max_steps")):
+        with pytest.raises((TypeError, ValueError), match=rf"^reinforce: {arg}\b"):
+            pg.reinforce(env, n_episodes=1, rng=rng, **kw)
+    with pytest.raises(TypeError, match=r"\breinforce\b"):
+        pg.reinforce(env, n_episodes=1, rng=0)
+    with pytest.raises(ValueError, match=r"^returns_to_go: gamma\b"):
+        _units.returns_to_go([1.0], 1.5)
+    with pytest.raises(ValueError, match=r"\bepsilon\b"):
+        fa.semi_gradient_sarsa(_Line(2), fa.TileCoder([0.0], [1.0], 4, 1), n_episodes=1,
+                               alpha=0.1, epsilon=2.0, rng=rng)

@@ -36,6 +36,9 @@ def mcts_player(evaluate: Callable | Trained, n_simulations: int,
     :class:`Trained` (its network). With ``n_simulations = 0`` the search is the prior
     alone: its legal move of highest prior."""
     if isinstance(evaluate, Trained):
+        if evaluate.kind != "game":
+            raise ValueError(f"mcts_player needs what alphazero.train returns; got a learner "
+                             f"of kind {evaluate.kind!r}")
         evaluate = network_evaluator(evaluate.net, evaluate.game)
     n_simulations = _check_count(n_simulations, "n_simulations", zero=True)
 
