@@ -1,5 +1,7 @@
 """Re-introduce the surviving mutants of the mutation report by hand, run the test meant to kill each, restore the file (python -m rl101.bench.mutation_verify, from the repository root)."""
-import subprocess, sys
+import subprocess
+import sys
+
 M = [
  ("rl101/fa/control.py", "np.add.at(w[a], idx, alpha * (r + gamma * w[a2, idx2].sum() - q))", "np.add.at(w[a], idx, alpha / (r + gamma * w[a2, idx2].sum() - q))", "sarsa_matches", "sarsa_115"),
  ("rl101/fa/control.py", "idx2 = tiles.active(obs2)", "idx2 = tiles.active(None)", "sarsa_matches", "sarsa_106"),
