@@ -1,4 +1,5 @@
 """Re-introduce the surviving mutants of the mutation report by hand, run the test meant to kill each, restore the file (python -m rl101.bench.mutation_verify, from the repository root)."""
+# ruff: noqa: E501
 import subprocess
 import sys
 
