@@ -39,7 +39,10 @@ import re
 PRELUDE = r'''
 import importlib as _il_, types as _ty_, sys as _sy_, os as _os_
 _REF_MODULES_ = ("dp", "lp", "mc", "td", "control", "traces", "_modelfree", "fa", "dqn", "pg",
-                 "ac", "alphazero")
+                 "ac", "alphazero", "_deep", "_units", "fa.features", "fa.prediction",
+                 "fa.control", "ac.losses", "ac.episodic", "ac.onpolicy", "ac.sac",
+                 "alphazero.network", "alphazero.search", "alphazero.training",
+                 "alphazero.players")
 def _ref_(name):
     """rl101's reference function of that name, from a fresh copy of its module."""
     for m in _REF_MODULES_:
