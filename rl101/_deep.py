@@ -320,8 +320,9 @@ def hard_update(target_net: nn.Module, q_net: nn.Module) -> None:
 
 
 def polyak_update(target_net: nn.Module, q_net: nn.Module, tau: float) -> None:
-    r"""A soft update, :math:`\theta^- \leftarrow \tau\, \theta + (1 - \tau)\, \theta^-`
-    (Lillicrap et al., 2016); ``tau = 1`` is :func:`hard_update`."""
+    r"""A soft update, :math:`\theta^- \leftarrow \xi\, \theta + (1 - \xi)\, \theta^-`
+    (Lillicrap et al., 2016), with the Polyak rate :math:`\xi` = ``tau``; ``tau = 1`` is
+    :func:`hard_update`."""
     tau = _checks.check_unit(tau, "tau")
     with torch.no_grad():
         for t, p in zip(target_net.parameters(), q_net.parameters(), strict=True):

@@ -97,9 +97,10 @@ class PrioritizedReplayBuffer(ReplayBuffer):
 
     Transition :math:`i` is sampled with probability
 
-    .. math:: P(i) = \frac{p_i^\alpha}{\sum_k p_k^\alpha}, \qquad p_i = |\delta_i| + \varepsilon
+    .. math:: P(i) = \frac{p_i^\omega}{\sum_k p_k^\omega}, \qquad p_i = |\delta_i| + \varepsilon
 
-    where :math:`\delta_i` is its latest TD error (new transitions get the largest priority
+    (:math:`\omega` is the argument ``alpha``, Schaul et al.'s :math:`\alpha`) where
+    :math:`\delta_i` is its latest TD error (new transitions get the largest priority
     seen so far, so that each is replayed at least once soon). Sampling in proportion to the
     error biases the expected gradient; the importance weights
 
@@ -364,8 +365,9 @@ def dqn(
       :math:`y_j = r_j` if :math:`x_{j+1}` is terminal, else
       :math:`r_j + \gamma \max_{a'} \hat Q(x_{j+1}, a'; \theta^-)`, and take a gradient step
       on :math:`(y_j - Q(x_j, a_j; \theta))^2` (Huber by default) with Adam;
-    * every ``target_update`` steps, :math:`\theta^- \leftarrow \tau \theta + (1 - \tau)
-      \theta^-` (``tau = 1``: the hard copy "every C steps reset :math:`\hat Q = Q`").
+    * every ``target_update`` steps, :math:`\theta^- \leftarrow \xi \theta + (1 - \xi)
+      \theta^-` with :math:`\xi` = ``tau`` (``tau = 1``: the hard copy "every C steps reset
+      :math:`\hat Q = Q`").
 
     The defaults are RL Baselines3 Zoo's tuned DQN settings for CartPole-v1 (with which
     Stable-Baselines3's DQN solves it in 50,000 steps): 256 x 256 units, Adam at

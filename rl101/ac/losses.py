@@ -46,7 +46,7 @@ def n_step_returns(reward, next_value, terminated, done, *, gamma: float,
                    n: int | None) -> np.ndarray:
     r"""The n-step returns of a rollout (Sutton & Barto, section 7.1):
 
-    .. math:: G_t^{(n)} = \sum_{k=0}^{m-1} \gamma^k r_{t+k}
+    .. math:: \zeta_t^{(n)} = \sum_{k=0}^{m-1} \gamma^k r_{t+k}
               + \gamma^{m} (1 - d_{t+m-1})\, V(x_{t+m})
 
     where :math:`m \le n` stops early at the end of the episode (``done``) or of the rollout;
@@ -88,9 +88,9 @@ def gae(reward, value, next_value, terminated, done, *, gamma: float,
     with :math:`\delta_t` from :func:`td_errors` and the sum cut at the end of each episode
     (``done``: terminated or truncated) and at the end of the rollout. :math:`\lambda = 0`
     gives :math:`\delta_t` (one-step, low variance, biased by :math:`V`); :math:`\lambda = 1`
-    gives :math:`G_t - V(x_t)` with :math:`G_t` the Monte Carlo return (unbiased, high
+    gives :math:`\zeta_t - V(x_t)` with :math:`\zeta_t` the Monte Carlo return (unbiased, high
     variance); in general :math:`\hat A_t + V(x_t)` is the :math:`\lambda`-return
-    :math:`G_t^\lambda = (1-\lambda)\sum_n \lambda^{n-1} G_t^{(n)}` of chapter 6 (Sutton &
+    :math:`\zeta_t^\lambda = (1-\lambda)\sum_n \lambda^{n-1} \zeta_t^{(n)}` of chapter 6 (Sutton &
     Barto, section 12.1), the critic's target in PPO. A truncated last step bootstraps
     through :math:`\delta_t`; a terminated one does not.
 
@@ -192,12 +192,13 @@ def sac_targets(reward, next_q1, next_q2, next_log_prob, terminated, *, gamma: f
     r"""SAC's soft Bellman targets (Haarnoja et al., 2018; clipped double Q of Fujimoto et
     al., 2018):
 
-    .. math:: y = r + \gamma (1 - d)\Bigl(\min_{i=1,2} Q_{\bar w_i}(x', a')
-              - \alpha \log \pi_\theta(a' \mid x')\Bigr), \qquad a' \sim \pi_\theta(\cdot
+    .. math:: y = r + \gamma (1 - d)\Bigl(\min_{i=1,2} Q_{w_i^-}(x', a')
+              - \beta \log \pi_\theta(a' \mid x')\Bigr), \qquad a' \sim \pi_\theta(\cdot
               \mid x')
 
     The minimum of the two target critics fights the overestimation that a max (or an
-    actor climbing one critic) causes; :math:`-\alpha\log\pi` is an entropy **bonus**
+    actor climbing one critic) causes; :math:`-\beta\log\pi` (:math:`\beta` the temperature,
+    the argument ``alpha``) is an entropy **bonus**
     (rare actions, large :math:`-\log\pi`, raise the target). A truncated step has
     ``terminated = 0`` and bootstraps. Shapes: all (B,) -> (B,); returned without graph.
     """

@@ -103,21 +103,21 @@ def sac(
 
     * critics: :math:`\min_w \sum_i (Q_{w_i}(x, a) - y)^2` with :math:`y` from
       :func:`sac_targets` -- the **min of two target critics** minus
-      :math:`\alpha\log\pi(a' \mid x')`, :math:`a' \sim \pi(\cdot \mid x')`;
-    * actor: :math:`\min_\theta\ \mathbb E\bigl[\alpha \log\pi_\theta(\tilde a \mid x) -
+      :math:`\beta\log\pi(a' \mid x')`, :math:`a' \sim \pi(\cdot \mid x')`;
+    * actor: :math:`\min_\theta\ \mathbb E\bigl[\beta \log\pi_\theta(\tilde a \mid x) -
       \min_i Q_{w_i}(x, \tilde a)\bigr]`, :math:`\tilde a` reparameterised (the gradient
       goes through the action into the critic; only the actor's parameters step);
-    * temperature (``alpha=None``): :math:`\min_{\log\alpha} -\log\alpha\,(\log\pi +
-      \bar{\mathcal H})`, :math:`\bar{\mathcal H} = -\dim\mathcal A` -- raises :math:`\alpha`
+    * temperature :math:`\beta` (``alpha=None``): :math:`\min_{\log\beta} -\log\beta\,(\log\pi +
+      \bar{\mathcal H})`, :math:`\bar{\mathcal H} = -\dim\mathcal A` -- raises :math:`\beta`
       when the policy's entropy falls below the target;
-    * targets: Polyak averages :math:`\bar w \leftarrow \tau w + (1 - \tau) \bar w`
+    * targets: Polyak averages :math:`w^- \leftarrow \xi w + (1 - \xi) w^-`
       (:func:`rl101.dqn.polyak_update`).
 
     DDPG (Lillicrap et al., 2016; the RL 101 deck's review question 8) is the deterministic
     ancestor: one critic, a deterministic actor :math:`\mu_\theta(x)` climbing
     :math:`Q(x, \mu_\theta(x))`, Gaussian noise to explore, the same Polyak targets.
     Defaults: RL Baselines3 Zoo's SAC on Pendulum-v1 (learning rate :math:`10^{-3}`,
-    256 x 256, batch 256, :math:`\tau = 0.005`, automatic :math:`\alpha`).
+    256 x 256, batch 256, :math:`\xi` = ``tau`` = 0.005, automatic :math:`\beta`).
 
     Returns :class:`Trained` (``actor`` a :class:`SquashedGaussianActor`, ``critic`` the two
     Q-networks; ``info["alpha"]`` the temperature after each update).

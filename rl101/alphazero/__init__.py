@@ -3,7 +3,7 @@ r"""AlphaZero: Monte Carlo tree search with PUCT, a policy-value network, and se
 The pieces, in the order of chapter 11 (the games are :mod:`rl101.envs.games`):
 
 * :func:`puct_scores` -- the Lecture 13 deck's selection rule
-  :math:`Q(s, a) + c_\text{puct} P(s, a) \sqrt{\sum_b N(s, b)} / (1 + N(s, a))`, illegal moves
+  :math:`Q(x, a) + c_\text{puct}\, p(x, a) \sqrt{\sum_b N(x, b)} / (1 + N(x, a))`, illegal moves
   masked; :func:`select_action` applies it (the rule at an unvisited node included);
 * :func:`backup` -- the negamax backup along a path: :math:`N \mathrel{+}= 1`,
   :math:`W \mathrel{+}= \pm v` with the sign alternating per ply, :math:`Q = W / N` (the deck's
@@ -11,7 +11,7 @@ The pieces, in the order of chapter 11 (the games are :mod:`rl101.envs.games`):
 * :func:`visit_policy` -- play by visit counts with a temperature, :math:`\pi(a) \propto
   N(a)^{1/\tau}` (:math:`\tau \to 0`: the argmax, ties uniform);
 * :func:`dirichlet_noise` -- the root's exploration noise :math:`(1 - \epsilon) P + \epsilon
-  \eta`, :math:`\eta \sim \mathrm{Dir}(\alpha)` over the legal moves;
+  \eta`, :math:`\eta \sim \mathrm{Dir}(\nu)` over the legal moves (:math:`\nu` = ``alpha``);
 * :func:`mcts_python` -- a straightforward search with one Python object per node (the
   readable reference, and the speed baseline); with ``rollout=True`` it is the **pure MCTS**
   the chapter starts from (a uniform prior, leaves valued by random playouts);

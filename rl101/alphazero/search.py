@@ -27,7 +27,7 @@ def puct(q, n, p, sqrt_total, c_puct: float):
 def puct_scores(Q, N, P, c_puct: float, legal=None) -> np.ndarray:
     r"""The PUCT score of every move of one node (or a batch of nodes, the moves last):
 
-    .. math:: Q(s, a) + c_\text{puct}\, P(s, a)\, \frac{\sqrt{\sum_b N(s, b)}}{1 + N(s, a)}
+    .. math:: Q(x, a) + c_\text{puct}\, p(x, a)\, \frac{\sqrt{\sum_b N(x, b)}}{1 + N(x, a)}
 
     as the Lecture 13 deck gives it (Silver et al., 2017). ``Q``, ``N``, ``P``: ``(..., A)``;
     ``legal``: bool ``(..., A)`` or ``None`` (all legal); illegal moves score ``-inf``.
@@ -72,7 +72,7 @@ def select_action(Q, N, P, c_puct: float, legal=None) -> int:
 
 def backup(N: np.ndarray, W: np.ndarray, path, value: float) -> None:
     r"""The negamax backup, in place: for every edge ``(node, a)`` of ``path`` (root first),
-    :math:`N(s, a) \mathrel{+}= 1` and :math:`W(s, a) \mathrel{+}= \sigma\, v`, where ``value``
+    :math:`N(x, a) \mathrel{+}= 1` and :math:`W(x, a) \mathrel{+}= \sigma\, v`, where ``value``
     :math:`v` is the leaf's value **for the player to move at the leaf** and
     :math:`\sigma = -1` on the last edge (its mover is the leaf mover's opponent), alternating
     per ply up to the root. Then :math:`Q = W / N` is the running mean of the deck,
@@ -116,7 +116,8 @@ def visit_policy(N, tau: float) -> np.ndarray:
 def dirichlet_noise(P, legal, alpha: float, epsilon: float,
                     rng: np.random.Generator) -> np.ndarray:
     r"""The root's exploration noise: :math:`(1 - \epsilon) P + \epsilon \eta`,
-    :math:`\eta \sim \mathrm{Dir}(\alpha, \dots, \alpha)` over the legal moves (0 elsewhere).
+    :math:`\eta \sim \mathrm{Dir}(\nu, \dots, \nu)` (:math:`\nu` = ``alpha``) over the legal
+    moves (0 elsewhere).
 
     ``P``, ``legal``: ``(..., A)``. AlphaZero: :math:`\epsilon = 0.25`, :math:`\alpha` = 0.3
     (chess), 0.03 (Go), about 10 / (typical number of legal moves).
