@@ -312,6 +312,7 @@ CORRECT = [
 FEEDBACK = [
     ("N instead of sqrt(sum N)", ["not its square root"], []),
     ("missing 1 + N", ["the denominator is 1 + N(s, a)"], []),
+    ("missing 1 + N in the selection", ["select_move's bonus divides by 1 + N(s, a)"], []),
     ("the opponent's sign forgotten", ["the sign alternates per ply"], []),
     ("cross-entropy reversed (p log pi)", ["the cross-entropy is reversed"], []),
     ("L2 missing", ["the L2 term c ||theta||^2 is missing"], []),
