@@ -116,11 +116,20 @@ def _stamp_path(root: Path, name: str) -> Path:
 
 
 def _gradebook_knows(root: Path, name: str) -> bool:
-    """Does the course's SQLite gradebook hold the assignment? (False when unsure.)"""
+    """Does the course's gradebook hold the assignment? (False when unsure.) The SQLite file is
+    read directly; another database (``RL101_DB_URL``) through nbgrader's API."""
     import sqlite3
 
-    if os.environ.get("RL101_DB_URL"):
-        return False  # another database: let nbgrader update it
+    url = os.environ.get("RL101_DB_URL")
+    if url:
+        try:
+            from nbgrader.api import Gradebook
+
+            with Gradebook(url) as gb:
+                gb.find_assignment(name)
+            return True
+        except Exception:  # noqa: BLE001 - MissingEntry, or a database we cannot read
+            return False
     db = root / "course" / "gradebook.db"
     if not db.exists():
         return False
@@ -161,19 +170,32 @@ def generate_release(root: Path, names: list[str] | None = None, *,
     itself; any change to either, or a gradebook without the assignment, regenerates it.
     ``force=True`` regenerates every chapter.
     """
+    import fcntl
+
     out = []
-    for name in names or assignments(root):
-        nb = root / "course" / "release" / name / f"{name}.ipynb"
-        key = _release_key(root, name)
-        if force or not _release_is_current(root, name, key):
-            _stamp_path(root, name).unlink(missing_ok=True)
-            nbgrader(root, "generate_assignment", name, "--force", "--log-level=WARN")
-            if not nb.exists():
-                raise RuntimeError(f"nbgrader did not produce {nb}")
-            _stamp_path(root, name).write_text(json.dumps(
-                {"key": key, "release": hashlib.sha256(nb.read_bytes()).hexdigest()}))
-        out.append(nb)
+    release = root / "course" / "release"
+    release.mkdir(parents=True, exist_ok=True)
+    # two graders of one course started at once (one per machine into one PostgreSQL
+    # gradebook) must not regenerate the same release together: nbgrader's --force deletes
+    # the folder the other one is reading
+    with open(release / ".rl101-release.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for name in names or assignments(root):
+            out.append(_generate_one(root, name, force))
     return out
+
+
+def _generate_one(root: Path, name: str, force: bool) -> Path:
+    nb = root / "course" / "release" / name / f"{name}.ipynb"
+    key = _release_key(root, name)
+    if force or not _release_is_current(root, name, key):
+        _stamp_path(root, name).unlink(missing_ok=True)
+        nbgrader(root, "generate_assignment", name, "--force", "--log-level=WARN")
+        if not nb.exists():
+            raise RuntimeError(f"nbgrader did not produce {nb}")
+        _stamp_path(root, name).write_text(json.dumps(
+            {"key": key, "release": hashlib.sha256(nb.read_bytes()).hexdigest()}))
+    return nb
 
 
 #: a heading that numbers itself ("## 1. The Bellman equation", "### 7a) ..."): on the website
