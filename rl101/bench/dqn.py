@@ -69,6 +69,12 @@ RECIPES = {
     "lr-decay": dict(ZOO_RL101, final_lr=0.0),
     "batch-256": dict(ZOO_RL101, batch_size=256, gradient_steps=32),
     "default": {},
+    # candidates for a recipe that holds its final policy (issue 18), each dqn()'s defaults
+    # with one more change from the literature: gentler updates (4x the batch, 1/4 of the
+    # gradient steps: the same samples per training phase), slower targets, or both
+    "default+batch-256": dict(batch_size=256, gradient_steps=32),
+    "default+polyak": dict(tau=0.02),
+    "default+batch-256+polyak": dict(batch_size=256, gradient_steps=32, tau=0.02),
 }
 THRESHOLD = 475.0
 
