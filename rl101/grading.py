@@ -576,6 +576,22 @@ def _copy_arg(a):
     return a
 
 
+def _import_targets(targets: Iterable[str]) -> None:
+    """Import the modules ``targets`` in the grading process (the tests may use them as
+    attributes of ``rl101`` without an import of their own), except the torch chapters'
+    modules while torch is not loaded: a tabular chapter's ``forbid=`` names them too, and
+    importing torch there costs seconds of CPU in every grading process, for modules its tests
+    never use (a notebook that uses them imports torch in its set-up cell, which runs here
+    first). Those are only checked to exist: a missing one still raises ``ImportError``."""
+    for m in targets:
+        top = ".".join(m.split(".")[:2])
+        if top in TORCH_MODULES and "torch" not in _sys.modules:
+            if _find_spec(top) is None:
+                raise ModuleNotFoundError(f"No module named {top!r}", name=top)
+            continue
+        _import_module(m)
+
+
 def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
     """Call the student's ``fn`` the way every test cell should.
 
@@ -608,8 +624,7 @@ def call(fn: Callable, *args, forbid: Iterable[str] | None = None, **kwargs):
         # to guard in this process, and its own rl101 must keep working. The modules are
         # imported all the same, as the guard does in-process: the tests may use them as
         # attributes of rl101 (rl101.td) without an import of their own.
-        for m in targets:
-            _import_module(m)
+        _import_targets(targets)
         with _redirect_stderr(_StringIO()), _catch_warnings():
             _simplefilter("ignore")
             return fn(*args, **kwargs)
@@ -639,9 +654,8 @@ def repeat(fn: Callable, n: int, *args, **kwargs) -> list:
     args = _tuple(_copy_arg(a) for a in args)
     kwargs = {k: _copy_arg(v) for k, v in kwargs.items()}
     if _getattr(_type(fn), "_rl101_remote", False) is True:
-        for m in REFERENCE_MODULES:  # as call() does (see there)
-            if m not in TORCH_MODULES or "torch" in _sys.modules:
-                _import_module(m)
+        _import_targets(m for m in REFERENCE_MODULES  # as call() does (see there)
+                        if m not in TORCH_MODULES or "torch" in _sys.modules)
         with _redirect_stderr(_StringIO()), _catch_warnings():
             _simplefilter("ignore")
             return fn._rl101_repeat(n, args, kwargs)

@@ -28,7 +28,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
 
 from rl101 import _checks as ck
 from rl101._records import Episode
@@ -319,6 +318,10 @@ def discounted_returns(rewards, gamma: float) -> np.ndarray:
 
     Computed backwards, :math:`G_t = r_t + \gamma G_{t+1}`, as a linear filter.
     """
+    # imported here, not with the module: scipy.signal costs ~1.4 s of CPU to import, and
+    # every grading kernel and book page that imports rl101.mc would pay it
+    from scipy.signal import lfilter
+
     rewards = np.asarray(rewards, dtype=float)
     if rewards.size == 0:
         return np.zeros(0)
