@@ -21,3 +21,40 @@ import sys as _sys
 # processes go without them (only when jsonschema is not loaded yet: nothing loaded changes).
 if "jsonschema" not in _sys.modules:
     _sys.modules.setdefault("rfc3987_syntax", None)
+
+
+def fast_gradebook_creation() -> None:
+    """Make nbgrader create gradebooks without running the ``alembic`` command.
+
+    A new gradebook gets the migration head nbgrader's own migration scripts end at, which
+    nbgrader learns by running ``alembic heads`` in a subprocess (:func:`nbgrader.api.
+    get_alembic_version`): measured at 6.6 s of CPU (26 s of wall on a loaded 2-core machine)
+    per new gradebook, and every ``rl101 grade`` makes at least three (the course's, one per
+    grading slot). The same head, read in-process from the same scripts with alembic's own
+    ``ScriptDirectory``, costs 0.2 s, once per process. Anything unexpected (no single head, an
+    alembic error) falls back to nbgrader's own function: this changes speed, never a result.
+    """
+    import functools
+
+    import nbgrader.api as api
+
+    if getattr(api.get_alembic_version, "_rl101_fast", False):
+        return
+    original = api.get_alembic_version
+
+    @functools.cache
+    def get_alembic_version() -> str:
+        try:
+            from alembic.config import Config
+            from alembic.script import ScriptDirectory
+            from nbgrader.dbutil import ALEMBIC_DIR
+
+            cfg = Config()
+            cfg.set_main_option("script_location", ALEMBIC_DIR)
+            heads = ScriptDirectory.from_config(cfg).get_heads()
+        except Exception:  # noqa: BLE001 - nbgrader's way then
+            heads = []
+        return heads[0] if len(heads) == 1 else original()
+
+    get_alembic_version._rl101_fast = True
+    api.get_alembic_version = get_alembic_version

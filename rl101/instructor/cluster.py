@@ -316,6 +316,10 @@ def grade_shard(common: dict, submissions: dict[str, dict[str, bytes]], shard: s
     # nbgrader runs `alembic` from PATH; a worker started by its full path from a job script
     # (no activated venv) would fail every gradebook it opens
     ensure_tools_on_path()
+    # the slot's new gradebook without an `alembic` subprocess (6.6 s of CPU each)
+    from rl101.instructor import fast_gradebook_creation
+
+    fast_gradebook_creation()
     where = f"{os.uname().nodename}:{os.getpid()}"
     with contextlib.suppress(Exception):
         from distributed import get_worker

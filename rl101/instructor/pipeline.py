@@ -80,8 +80,10 @@ def nbgrader(root: Path, *args: str, check: bool = True, timeout: float | None =
              env: dict | None = None) -> subprocess.CompletedProcess:
     """Run an nbgrader command from ``course/`` with the course's config."""
     # ``python -m nbgrader`` after rl101.instructor is imported (see its __init__: one
-    # slow optional import less per nbgrader process)
+    # slow optional import less per nbgrader process), and without the ``alembic`` subprocess
+    # per new gradebook (rl101.instructor.fast_gradebook_creation)
     cmd = [sys.executable, "-c", "import runpy, rl101.instructor; "
+           "rl101.instructor.fast_gradebook_creation(); "
            "runpy.run_module('nbgrader', run_name='__main__', alter_sys=True)", *args]
     env = dict(os.environ if env is None else env)
     env["PATH"] = tools_path(env.get("PATH", ""))
