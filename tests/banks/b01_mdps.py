@@ -200,3 +200,20 @@ def discounted_return(rewards, gamma):
     return float(rl101.mc.discounted_returns(rewards, gamma)[0])
 ''',
 }
+
+# issue 22: the caller's arguments are left as they were (np.asarray(rewards, dtype=float) does
+# not copy a float array; grading.call hands out copies, so only the caller's object shows it)
+WRONG.append(("discounted_return", "weights the caller's rewards in place (np.asarray "
+              "does not copy)", '''def discounted_return(rewards, gamma):
+    rewards = np.asarray(rewards, dtype=float)
+    rewards *= gamma ** np.arange(rewards.size)
+    return float(rewards.sum())
+'''))
+CORRECT.append(("discounted_return", "a copy weighted in place", '''\
+def discounted_return(rewards, gamma):
+    weighted = np.array(rewards, dtype=float)
+    weighted *= float(gamma) ** np.arange(weighted.size)
+    return float(weighted.sum())
+'''))
+FEEDBACK.append(("weights the caller's rewards in place (np.asarray does not copy)",
+                 ["the caller's rewards after discounted_return"], []))

@@ -435,3 +435,51 @@ pi17 = (np.arange(1, 23) >= 17).astype(int)
 V_lin = policy_evaluation(game, pi17, method="linear")
 value_stop17 = float(game.initial @ V_lin)
 '''
+
+# issue 22: the caller's arguments are left as they were. Zeroing the terminal rows of P and R
+# and solving (or sweeping) on every state gives the right V, but in place on np.asarray's
+# result it changes the caller's P (grading.call hands out copies: only the caller's object
+# shows it). The same idea on copies is correct.
+_ZERO_ROWS = '''    P, R, policy = ({conv}(x, dtype=float) for x in (P, R, policy))
+    if terminal is not None:
+        term = np.asarray(terminal, dtype=bool)
+        P[term] = 0.0                       # no future after a terminal state
+        R[term] = 0.0
+    P_pi = np.einsum("sa,sat->st", policy, P)
+    r_pi = np.einsum("sa,sa->s", policy, np.einsum("sat,sat->sa", P, R))
+'''
+_LINEAR_ROWS = ('def policy_evaluation_linear(P, R, gamma, policy, terminal=None):\n'
+                + _ZERO_ROWS
+                + "    return np.linalg.solve(np.eye(P.shape[0]) - gamma * P_pi, r_pi)\n")
+_ITER_ROWS = ('def policy_evaluation_iterative(P, R, gamma, policy, eps=1e-6, terminal=None):\n'
+              + _ZERO_ROWS + '''    if gamma == 0:
+        threshold = np.inf
+    elif gamma == 1:
+        threshold = eps
+    else:
+        threshold = eps * (1 - gamma) / (2 * gamma)
+    V, n_iter = np.zeros(P.shape[0]), 0
+    while True:
+        V_new = r_pi + gamma * (P_pi @ V)
+        n_iter += 1
+        delta = np.max(np.abs(V_new - V))
+        V = V_new
+        if delta < threshold:
+            return V, n_iter
+''')
+WRONG += [
+    ("policy_evaluation_linear", "zeroes the terminal rows of the caller's P and R in place",
+     _LINEAR_ROWS.replace("{conv}", "np.asarray")),
+    ("policy_evaluation_iterative", "zeroes the terminal rows of the caller's P and R in place "
+     "(sweeps)", _ITER_ROWS.replace("{conv}", "np.asarray")),
+]
+CORRECT += [
+    ("policy_evaluation_linear", "terminal rows of copies zeroed, the whole system solved",
+     _LINEAR_ROWS.replace("{conv}", "np.array")),
+    ("policy_evaluation_iterative", "terminal rows of copies zeroed, sweeps on every state",
+     _ITER_ROWS.replace("{conv}", "np.array")),
+]
+FEEDBACK += [
+    ("zeroes the terminal rows of the caller's P and R in place",
+     ["the caller's P after the call"], []),
+]

@@ -469,3 +469,21 @@ def solve_lp_primal(P, R, gamma):
     return rl101.lp.solve_lp(MDP(P, R, gamma)).V
 ''',
 }
+
+# issue 22: the caller's V is left as it was (np.asarray(V, dtype=float) does not copy a float
+# array; grading.call hands out copies, so only the caller's object shows it)
+WRONG.append(("q_from_v", "scales the caller's V by gamma in place", '''\
+def q_from_v(P, R, gamma, V):
+    P, V = np.asarray(P, dtype=float), np.asarray(V, dtype=float)
+    V *= gamma
+    return np.einsum("sat,sat->sa", P, np.asarray(R, dtype=float)) + P @ V
+'''))
+CORRECT.append(("q_from_v", "a copy of V scaled in place, then a tensordot",
+                '''def q_from_v(P, R, gamma, V):
+    discounted = np.array(V, dtype=float)
+    discounted *= gamma
+    P = np.asarray(P, dtype=float)
+    return (P * np.asarray(R, dtype=float)).sum(axis=2) + np.tensordot(P, discounted, axes=1)
+'''))
+FEEDBACK.append(("scales the caller's V by gamma in place", ["the caller's V after q_from_v"],
+                 []))
