@@ -452,15 +452,16 @@ def _alphazero():
 
 
 class Trained(NamedTuple):
-    r"""What every deep learner returns (:func:`rl101.pg.reinforce`, the learners of
-    :mod:`rl101.ac`, :func:`rl101.alphazero.train`): the trained networks, a structured history
-    and the way to act with them -- one type for all (the design notes' contract:
-    ``.act(obs)``, ``.history``, the networks).
+    r"""What every deep learner returns (:func:`rl101.dqn.dqn`, :func:`rl101.pg.reinforce`,
+    the learners of :mod:`rl101.ac`, :func:`rl101.alphazero.train`): the trained networks, a
+    structured history and the way to act with them -- one type for all (the design notes'
+    contract: ``.act(obs)``, ``.history``, the networks).
 
     ``networks``: dict name -> ``nn.Module``, each also an attribute of its name; the first
-    acts: ``policy_net``, ``value_net`` (:func:`~rl101.pg.reinforce`; ``None`` without a
-    learned baseline), ``actor``, ``critic`` (:mod:`rl101.ac`; for SAC the critic is a
-    ``ModuleList`` of the two Q-networks), ``net`` (AlphaZero); ``history``: structured
+    acts: ``q_net``, ``target_net`` (:func:`~rl101.dqn.dqn`), ``policy_net``, ``value_net``
+    (:func:`~rl101.pg.reinforce`; ``None`` without a learned baseline), ``actor``, ``critic``
+    (:mod:`rl101.ac`; for SAC the critic is a ``ModuleList`` of the two Q-networks), ``net``
+    (AlphaZero); ``history``: structured
     ndarray, one row per episode with fields ``return``, ``length``, ``terminated``, ``step``
     (:data:`HISTORY_DTYPE`), or per iteration for AlphaZero
     (:data:`rl101.alphazero.HISTORY_DTYPE`); ``losses``: (n_updates,) the loss of each

@@ -12,7 +12,8 @@ unit that the tests and the exercises check on its own:
 * :func:`dqn_loss` -- the loss of one minibatch, target under ``no_grad``;
 * :func:`hard_update` / :func:`polyak_update` -- the target network :math:`\theta^-`;
 * :func:`dqn` -- one readable training loop (Mnih et al., 2015, Algorithm 1) returning
-  :class:`Trained`;
+  :class:`Trained` (the deep learners' one result type, :class:`rl101._deep.Trained`, of
+  kind ``"q"``);
 * :class:`OneHot` -- a wrapper that turns a ``Discrete`` observation into a one-hot vector,
   so that the same :func:`dqn` runs on FrozenLake and the book's gridworlds;
 * :func:`maximization_bias` -- Sutton & Barto's example 6.7 (tabular Q-learning against
@@ -38,7 +39,7 @@ import copy
 import numbers
 import time
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -55,6 +56,7 @@ from rl101._deep import (  # noqa: F401
     OneHot,
     QNetwork,
     ReplayBuffer,
+    Trained,
     check_env,
     check_non_negative_int,
     evaluate,
@@ -283,42 +285,6 @@ def regression_loss(q_taken: torch.Tensor, y: torch.Tensor, *, loss: str = "hube
 
 
 # -------------------------------------------------------------------------------------------
-# the result
-# -------------------------------------------------------------------------------------------
-class Trained(NamedTuple):
-    """What :func:`dqn` returns.
-
-    ``q_net`` and ``target_net`` : the trained online network and the target network;
-    ``history`` : structured ndarray (n_episodes,) with fields ``return``, ``length``,
-    ``terminated`` and ``step`` (the global step at which the episode ended; an episode still
-    running when ``n_steps`` ran out is not recorded); ``losses`` : (n_updates,) the loss of
-    each gradient step; ``encode`` : the observation encoder (obs -> float32 vector; one-hot
-    for a ``Discrete`` space); ``info`` : a dict (``steps``, ``updates``, ``seconds``,
-    ``evaluations``: the callback's returned values as (step, value) pairs).
-    """
-
-    q_net: QNetwork
-    target_net: QNetwork
-    history: np.ndarray
-    losses: np.ndarray
-    encode: Callable[[Any], np.ndarray]
-    info: dict
-
-    def q(self, obs) -> np.ndarray:
-        """Action values (A,) of one observation, float64."""
-        return q_values(self.q_net, self.encode(obs))
-
-    def act(self, obs) -> int:
-        """The greedy action :math:`\\arg\\max_a Q(x, a; \\theta)` (lowest index among ties)."""
-        return int(np.argmax(self.q(obs)))
-
-    def greedy_table(self, n_states: int) -> np.ndarray:
-        """For a ``Discrete`` observation space: ``(Q (S, A), pi (S,))`` over all states."""
-        Q = q_values(self.q_net, np.stack([self.encode(s) for s in range(n_states)]))
-        return Q, Q.argmax(axis=1)
-
-
-# -------------------------------------------------------------------------------------------
 # the learner
 # -------------------------------------------------------------------------------------------
 def dqn(
@@ -351,6 +317,9 @@ def dqn(
     callback_every: int = 1000,
     final_lr: float | None = 0.0,
     keep_best: bool = False,
+    replay: bool = True,
+    target_network: bool = True,
+    q_network: Callable[..., nn.Module] | None = None,
 ) -> Trained:
     r"""Deep Q-learning with experience replay and a target network (Mnih et al., 2015).
 
@@ -449,16 +418,38 @@ def dqn(
         that copy. ``info["kept"]`` says which network came back (``"final"`` or
         ``"best"``), ``info["best"]`` gives ``(step, score)`` of the kept one, and
         ``info["final_q_net"]`` is the final online network.
+    replay : bool
+        The replay memory (default True). False switches it off: the memory holds only the
+        last ``batch_size`` transitions (``buffer_size`` is not read), so each minibatch is
+        drawn from consecutive, correlated experience, with the same number and size of
+        gradient steps (the ablation of Mnih et al., 2015, Extended Data Table 3;
+        :mod:`rl101.bench.dqn_ablation`). Not with ``prioritized``.
+    target_network : bool
+        The target network :math:`\theta^-` (default True). False switches it off: the
+        targets are computed by the online network itself, under ``no_grad``
+        (``target_update`` and ``tau`` are not read; ``target_net`` is ``q_net``).
+    q_network : callable, optional
+        Builds the online network, ``q_network(obs_dim, n_actions, hidden,
+        generator=torch_generator)`` -> ``nn.Module`` mapping (..., obs_dim) to
+        (..., n_actions) (e.g. a dueling network); default :class:`QNetwork`.
 
     Returns
     -------
     Trained
+        The deep learners' one result type (:class:`rl101._deep.Trained`) of kind ``"q"``:
+        ``q_net`` and ``target_net`` (the online and target networks; with ``keep_best``,
+        ``q_net`` is the kept copy), ``history`` (:data:`HISTORY_DTYPE`, one row per
+        finished episode), ``losses`` (n_updates,), ``encode`` (obs -> float32 vector),
+        ``info`` (``steps``, ``updates``, ``seconds``, ``evaluations`` as (step, value)
+        pairs, ``kept``; ``best`` and ``final_q_net`` with ``keep_best``); ``act(obs)``,
+        ``q(obs)`` and ``greedy_table(n_states)``.
 
     Raises
     ------
     TypeError
         ``env`` not a gymnasium.Env, non-discrete actions, ``rng`` not a Generator, a count
-        that is not an integer, a callback that is not callable.
+        that is not an integer, a callback or ``q_network`` that is not callable, a switch
+        (``replay``, ``target_network``) that is not a bool.
     ValueError
         Hyper-parameters out of range.
 
@@ -510,18 +501,30 @@ def dqn(
     _checks.check_callable(callback, "callback", "dqn")
     if keep_best and callback is None:
         raise ValueError("dqn: keep_best=True needs a callback that returns a score")
+    for name, v in (("replay", replay), ("target_network", target_network)):
+        if not isinstance(v, (bool, np.bool_)):
+            raise TypeError(f"dqn: {name} must be True or False; got {v!r}")
+    if prioritized and not replay:
+        raise ValueError("dqn: prioritized replay needs the replay memory (replay=True)")
+    _checks.check_callable(q_network, "q_network", "dqn")
     n_actions = int(env.action_space.n)
     encode, obs_dim = observation_encoder(env.observation_space)
 
     with torch_threads(threads):
         # -- the networks: theta, and theta^- = theta (a copy) -------------------------------
-        q_net = QNetwork(obs_dim, n_actions, hidden, generator=torch_generator(rng))
-        target_net = copy.deepcopy(q_net)
-        for p in target_net.parameters():
-            p.requires_grad_(False)
+        q_net = (QNetwork if q_network is None else q_network)(
+            obs_dim, n_actions, hidden, generator=torch_generator(rng))
+        if target_network:
+            target_net = copy.deepcopy(q_net)
+            for p in target_net.parameters():
+                p.requires_grad_(False)
+        else:   # no target network: the online network computes its own targets (no_grad)
+            target_net = q_net
         optimizer = _adam(q_net.parameters(), lr_s(0))
-        memory = (PrioritizedReplayBuffer(buffer_size, obs_dim, alpha=priority_alpha)
-                  if prioritized else ReplayBuffer(buffer_size, obs_dim))
+        # no replay: a memory of the last batch_size transitions, which is the minibatch
+        capacity = buffer_size if replay else batch_size
+        memory = (PrioritizedReplayBuffer(capacity, obs_dim, alpha=priority_alpha)
+                  if prioritized else ReplayBuffer(capacity, obs_dim))
 
         history, losses, evaluations = [], [], []
         best: dict = {}       # keep_best: the best evaluated network so far
@@ -534,8 +537,9 @@ def dqn(
             if final and keep_best and best:
                 net = best["net"]
                 info.update(kept="best", best=(best["step"], best["score"]), final_q_net=q_net)
-            return Trained(net, target_net, np.array(history, dtype=HISTORY_DTYPE),
-                           np.array(losses), encode, info)
+            return Trained({"q_net": net, "target_net": target_net},
+                           np.array(history, dtype=HISTORY_DTYPE), np.array(losses), encode,
+                           info, kind="q")
 
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
         x = encode(obs)
@@ -590,7 +594,7 @@ def dqn(
                     losses.append(value.item())
 
             # -- the target network: every C steps ------------------------------------------
-            if (step + 1) % target_update == 0:
+            if target_network and (step + 1) % target_update == 0:
                 if tau == 1.0:
                     hard_update(target_net, q_net)
                 else:

@@ -21,6 +21,8 @@ def _probe_q(net, probe):
 
 
 def test_full_dqn_is_rl101_dqn_step_for_step():
+    """The ablation's DQN row is one call of rl101.dqn.dqn with the ablation's settings (the
+    zoo-free recipe: no Double DQN, constant lr), not another loop."""
     probe = ab.start_states("CartPole-v1", n=8)
     mine = ab.train(gym.make("CartPole-v1"), n_steps=N_STEPS, rng=np.random.default_rng(5),
                     eval_every=N_STEPS, probe=probe, **S)
@@ -32,7 +34,7 @@ def test_full_dqn_is_rl101_dqn_step_for_step():
                   exploration_fraction=S["exploration_fraction"],
                   final_epsilon=S["final_epsilon"],
                   double=False, final_lr=None)  # the zoo's recipe, as the ablation's DQN
-    # same seed, same units, same order of random draws: the same network to float precision
+    # the same seed and settings: the same network
     np.testing.assert_allclose(mine["q_probe"][-1][1],
                                _probe_q(ref.q_net, probe).max(axis=1).mean(), rtol=1e-6)
     np.testing.assert_allclose(mine["returns"], ref.history["return"])

@@ -497,6 +497,90 @@ def test_dqn_loss_returns_the_td_errors():
     assert value.requires_grad and isinstance(delta, np.ndarray)
 
 
+# -- the switches of the ablation (rl101.bench.dqn_ablation): replay, target network, network
+_SWITCH = dict(hidden=16, lr=1e-2, final_lr=None, batch_size=8, buffer_size=1000,
+               learning_starts=30, train_freq=1, gradient_steps=1, exploration_fraction=0.5,
+               final_epsilon=0.1)
+
+
+def _cartpole(n_steps=120, seed=3, **kw):
+    return dqn.dqn(gym.make("CartPole-v1"), n_steps=n_steps, rng=np.random.default_rng(seed),
+                   **{**_SWITCH, **kw})
+
+
+def _same_nets(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(_params(a), _params(b), strict=True))
+
+
+def test_no_target_network_is_a_copy_after_every_step():
+    """target_network=False computes the targets with the online network itself; with one
+    gradient step per environment step that is exactly a hard copy after every step
+    (target_update=1): the same weights, bit for bit. A switch that still used the (rarely
+    copied) target network of target_update=50 would train another network."""
+    off = _cartpole(target_network=False, target_update=50)
+    every = _cartpole(target_update=1)
+    rare = _cartpole(target_update=50)
+    assert off.target_net is off.q_net
+    assert _same_nets(off.q_net, every.q_net)
+    assert_array_equal(off.losses, every.losses)
+    assert not _same_nets(off.q_net, rare.q_net)
+
+
+def test_no_replay_draws_from_the_last_batch_only(monkeypatch):
+    """replay=False keeps only the last batch_size transitions (a memory of batch_size):
+    the same run as buffer_size=batch_size, and another network than full replay."""
+    spied = []
+
+    class Spy(dqn.ReplayBuffer):
+        def sample(self, batch_size, rng):
+            spied.append((self.capacity, self.size))
+            return super().sample(batch_size, rng)
+
+    monkeypatch.setattr(dqn, "ReplayBuffer", Spy)
+    off = _cartpole(replay=False)
+    monkeypatch.undo()
+    assert {c for c, _ in spied} == {8} and max(n for _, n in spied) == 8
+    small = _cartpole(buffer_size=8)
+    full = _cartpole()
+    assert _same_nets(off.q_net, small.q_net)
+    assert not _same_nets(off.q_net, full.q_net)
+
+
+def test_q_network_builds_the_online_network():
+    built = []
+
+    def wide(obs_dim, n_actions, hidden, *, generator):
+        built.append((obs_dim, n_actions, hidden))
+        return dqn.QNetwork(obs_dim, n_actions, (hidden, 2 * hidden), generator=generator)
+
+    t = _cartpole(n_steps=60, q_network=wide)
+    assert built == [(4, 2, 16)]
+    assert t.q_net.net[2].out_features == 32 and t.target_net.net[2].out_features == 32
+    assert t.target_net is not t.q_net
+
+
+def test_dqn_switches_are_checked():
+    env, rng = _Constant(False), np.random.default_rng(0)
+    with pytest.raises(TypeError, match="dqn: replay must be True or False"):
+        dqn.dqn(env, n_steps=10, rng=rng, replay="no")
+    with pytest.raises(TypeError, match="dqn: target_network must be True or False"):
+        dqn.dqn(env, n_steps=10, rng=rng, target_network=0)
+    with pytest.raises(ValueError, match="prioritized replay needs the replay memory"):
+        dqn.dqn(env, n_steps=10, rng=rng, replay=False, prioritized=True)
+    with pytest.raises(TypeError, match="q_network"):
+        dqn.dqn(env, n_steps=10, rng=rng, q_network="dueling")
+
+
+def test_dqn_returns_the_shared_trained_type():
+    from rl101 import _deep
+
+    t = _cartpole(n_steps=40)
+    assert dqn.Trained is _deep.Trained and isinstance(t, _deep.Trained)
+    assert t.kind == "q" and list(t.networks) == ["q_net", "target_net"]
+    obs = np.array([0.01, 0.0, -0.02, 0.0])
+    assert t.act(obs) == int(np.argmax(t.q(obs)))
+
+
 def test_dqn_rejects_bad_input():
     with pytest.raises(TypeError, match="Discrete action"):
         dqn.dqn(gym.make("Pendulum-v1"), n_steps=10, rng=np.random.default_rng(0))

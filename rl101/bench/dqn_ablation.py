@@ -26,11 +26,9 @@ dueling                :class:`DuelingQNetwork`, :math:`Q = V + A - \mathrm{mean
                        (Wang et al., 2016)
 =====================  ==========================================================================
 
-The loop is built from ``rl101.dqn``'s tested public units (``ReplayBuffer``,
-``PrioritizedReplayBuffer``, ``q_and_targets``, ``regression_loss``, ``hard_update``,
-``evaluate``), with :func:`rl101.dqn.dqn`'s order of operations; with every switch at its
-default it is that learner (``tests/test_bench_dqn_ablation.py`` checks that the two give the
-same greedy values on the same seed), so what differs between rows is the switch alone.
+Every variant is one call of :func:`rl101.dqn.dqn`, the course's learner, with one of its
+switches changed (``replay``, ``target_network``, ``double``, ``prioritized``, ``q_network``),
+so what differs between rows is the switch alone.
 
 Measured per run: the greedy policy's mean return on 5 evaluation episodes every
 ``eval_every`` steps, and the network's mean :math:`\max_a Q(x, a)` on a fixed set of 64
@@ -48,7 +46,6 @@ table and figure from that file). One torch thread.
 from __future__ import annotations
 
 import argparse
-import copy
 import datetime
 import json
 import os
@@ -63,7 +60,6 @@ import torch
 from torch import nn
 
 from rl101 import dqn as _dqn
-from rl101.schedules import LinearDecay
 
 VARIANTS: dict[str, dict] = {
     "DQN": {},
@@ -123,87 +119,52 @@ def train(env: gym.Env, *, n_steps: int, rng: np.random.Generator, replay: bool 
           target_update: int = 200, exploration_fraction: float = 0.25,
           final_epsilon: float = 0.05, max_grad_norm: float | None = 10.0,
           eval_every: int = 1000, eval_seed: int = 10_000, probe=None) -> dict:
-    r"""One run of DQN with its parts switched on or off; one gradient step per environment
-    step (``train_freq = gradient_steps = 1``), Huber loss, Adam.
+    r"""One run of :func:`rl101.dqn.dqn` with its parts switched on or off; one gradient step
+    per environment step (``train_freq = gradient_steps = 1``), Huber loss, Adam at a constant
+    ``lr``.
 
-    ``probe`` (n, obs_dim) are observations whose mean :math:`\max_a Q` is recorded at each
-    evaluation. Returns a dict: ``evals`` [(step, greedy mean return of 5 episodes seeded
-    ``eval_seed``)], ``q_probe`` [(step, mean max_a Q over probe)], ``returns`` (the
-    training episodes' returns), ``cpu`` (CPU seconds of the run).
+    The switches are :func:`~rl101.dqn.dqn`'s own: ``replay=False`` is ``dqn(replay=False)``
+    (learning starts once the memory holds ``batch_size`` transitions), ``target=False`` is
+    ``dqn(target_network=False)``, ``dueling`` passes :class:`DuelingQNetwork` as
+    ``q_network``; ``prioritized`` anneals the importance exponent from 0.4 to 1 linearly
+    over the run. ``probe`` (n, obs_dim) are observations whose mean :math:`\max_a Q` is
+    recorded at each evaluation. Returns a dict: ``evals`` [(step, greedy mean return of 5
+    episodes seeded ``eval_seed``)], ``q_probe`` [(step, mean max_a Q over probe)],
+    ``returns`` (the training episodes' returns), ``cpu`` (CPU seconds of the run).
     """
-    if prioritized and not replay:
-        raise ValueError("prioritized replay needs the replay memory (replay=True)")
     cpu0 = time.process_time()
-    n_actions = int(env.action_space.n)
-    encode, obs_dim = _dqn.observation_encoder(env.observation_space)
-    eps = LinearDecay(1.0, final_epsilon, max(1.0, exploration_fraction * n_steps)
-                      / (1.0 - final_epsilon), per="step")
+    probe_t = None if probe is None else torch.as_tensor(np.asarray(probe), dtype=torch.float32)
+    evals, q_probe = [], []
+
     def beta(step: int) -> float:  # importance exponent, 0.4 -> 1 linearly over the run
         return min(1.0, 0.4 + 0.6 * step / max(1, n_steps - 1))
 
-    with _dqn.torch_threads(1):
-        net_class = DuelingQNetwork if dueling else _dqn.QNetwork
-        q_net = net_class(obs_dim, n_actions, hidden, generator=_dqn.torch_generator(rng))
-        if target:
-            target_net = copy.deepcopy(q_net)
-            for p in target_net.parameters():
-                p.requires_grad_(False)
-        else:
-            target_net = q_net  # the target moves with every step (computed under no_grad)
-        optimizer = _dqn._adam(q_net.parameters(), lr)
-        capacity = buffer_size if replay else batch_size
-        memory = (_dqn.PrioritizedReplayBuffer(capacity, obs_dim) if prioritized
-                  else _dqn.ReplayBuffer(capacity, obs_dim))
-        starts = learning_starts if replay else batch_size
-        probe_t = None if probe is None else torch.as_tensor(np.asarray(probe), dtype=torch.float32)
+    def evaluation(step: int, trained) -> None:
+        q_net = trained.q_net
 
         def act(o):
             with torch.no_grad():
-                return int(q_net(torch.from_numpy(encode(o))).argmax())
+                return int(q_net(torch.from_numpy(trained.encode(o))).argmax())
 
-        evals, q_probe, returns = [], [], []
-        obs, _ = env.reset(seed=int(rng.integers(2**31)))
-        x = encode(obs)
-        ep_return = 0.0
-        for step in range(n_steps):
-            if rng.random() < eps(step):
-                action = int(rng.integers(n_actions))
-            else:
-                with torch.no_grad():
-                    action = int(q_net(torch.from_numpy(x)).argmax())
-            obs2, reward, terminated, truncated, _ = env.step(action)
-            x2 = encode(obs2)
-            memory.add(x, action, float(reward), x2, bool(terminated))
-            ep_return += float(reward)
-            if terminated or truncated:
-                returns.append(ep_return)
-                obs, _ = env.reset()
-                x, ep_return = encode(obs), 0.0
-            else:
-                x = x2
-            if step + 1 >= starts:
-                batch = (memory.sample(batch_size, rng, beta=beta(step)) if prioritized
-                         else memory.sample(batch_size, rng))
-                q_taken, y = _dqn.q_and_targets(q_net, target_net, batch, gamma, double=double)
-                value = _dqn.regression_loss(q_taken, y, loss="huber",
-                                             weight=batch.weight if prioritized else None)
-                if prioritized:
-                    memory.update_priorities(batch.index, (y - q_taken).detach().numpy())
-                optimizer.zero_grad()
-                value.backward()
-                if max_grad_norm is not None:
-                    nn.utils.clip_grad_norm_(q_net.parameters(), max_grad_norm)
-                optimizer.step()
-            if target and (step + 1) % target_update == 0:
-                _dqn.hard_update(target_net, q_net)
-            if (step + 1) % eval_every == 0 or step + 1 == n_steps:
-                score = float(_dqn.evaluate(env.spec.make() if env.spec else env, act,
-                                            n_episodes=5, seed=eval_seed).mean())
-                evals.append((step + 1, score))
-                if probe_t is not None:
-                    with torch.no_grad():
-                        q_probe.append((step + 1, float(q_net(probe_t).max(-1).values.mean())))
-    return {"evals": evals, "q_probe": q_probe, "returns": returns,
+        eval_env = env.spec.make() if env.spec else env   # a fresh copy, seeded episodes
+        evals.append((step, float(_dqn.evaluate(eval_env, act, n_episodes=5,
+                                                seed=eval_seed).mean())))
+        if probe_t is not None:
+            with torch.no_grad():
+                q_probe.append((step, float(q_net(probe_t).max(-1).values.mean())))
+
+    trained = _dqn.dqn(
+        env, n_steps=n_steps, rng=rng, replay=replay, target_network=target, double=double,
+        prioritized=prioritized, priority_beta=beta,
+        q_network=DuelingQNetwork if dueling else None, gamma=gamma, hidden=hidden, lr=lr,
+        final_lr=None, batch_size=batch_size, buffer_size=buffer_size,
+        learning_starts=learning_starts if replay else batch_size, train_freq=1,
+        gradient_steps=1, target_update=target_update, tau=1.0,
+        exploration_fraction=exploration_fraction, final_epsilon=final_epsilon,
+        loss="huber", max_grad_norm=max_grad_norm, threads=1, callback=evaluation,
+        callback_every=eval_every)
+    return {"evals": evals, "q_probe": q_probe,
+            "returns": [float(r) for r in trained.history["return"]],
             "cpu": time.process_time() - cpu0}
 
 
