@@ -577,6 +577,34 @@ def test_self_play_plays_the_most_visited_move_after_the_temperature_moves():
     assert set(np.unique(data.outcomes)) <= {-1.0, 0.0, 1.0}
 
 
+def test_self_play_z_is_the_final_board_from_the_movers_view():
+    """Each recorded z against the final board of its game: the game ends one move after its
+    last recorded position; that move either fills the board (the only legal move left, so
+    the final board is known) or wins for its mover (a tic-tac-toe game can end early no other
+    way). The winner seen from each recorded position's mover gives z, and from the first
+    player's, ``outcomes``. A self-play that scored the games for the wrong player (outcomes
+    and z flipped together, which the alternation test cannot see) fails here."""
+    game = games.TicTacToe()
+    data = az.self_play(game, az.uniform_evaluator(game), n_games=24, n_simulations=8,
+                        rng=np.random.default_rng(3), temperature_moves=9,
+                        dirichlet_alpha=None)
+    start = np.concatenate([[0], np.cumsum(data.lengths)])
+    for g, L in enumerate(data.lengths):
+        last = tuple(int(v) for v in data.states[start[g] + L - 1])
+        # the moves that end the game from the last recorded position, and their result for
+        # the one who plays them (terminal_value is for the player to move after it)
+        ends = {-game.terminal_value(game.play(last, a)) for a in game.legal_moves(last)
+                if game.terminal_value(game.play(last, a)) is not None}
+        assert len(ends) == 1, (g, ends)             # every ending move gives the same result
+        last_mover = ends.pop()                      # +1: the last mover won; 0: a draw
+        plies_to_last = L - 1 - np.arange(L)         # the mover at ply k is the last mover's
+        expected = last_mover * (-1.0) ** plies_to_last   # ... opponent when this is odd
+        assert_array_equal(data.z[start[g]:start[g + 1]], expected, err_msg=f"game {g}")
+        assert data.outcomes[g] == expected[0]
+    # both players win some of these games, so a flipped sign cannot pass by symmetry
+    assert {-1.0, 1.0} <= set(data.outcomes.tolist())
+
+
 class _Constant(gym.Env):
     """One observation, reward 1 per step, never terminates (a time limit cuts it)."""
 
