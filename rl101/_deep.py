@@ -7,7 +7,9 @@ of a piece cover every loop that uses it:
 * threads and seeding -- :func:`torch_threads`, :func:`torch_generator`;
 * argument checks -- :func:`check_env`, :func:`check_non_negative_int`;
 * networks -- :class:`QNetwork` (the seeded two-hidden-layer MLP), :func:`q_values`;
-* replay -- :class:`Batch`, :class:`ReplayBuffer` (a ring buffer of transitions);
+* replay -- :class:`Ring` (the one ring buffer: named arrays filled in a circle, sampled
+  uniformly), :class:`Batch`, :class:`ReplayBuffer` (a ring of transitions; AlphaZero's
+  training positions are another ring);
 * target networks -- :func:`hard_update`, :func:`polyak_update`;
 * observations -- :class:`OneHot`, :func:`observation_encoder`;
 * evaluation and optimiser -- :func:`evaluate`, :func:`adam`;
@@ -43,6 +45,7 @@ __all__ = [
     "OneHot",
     "QNetwork",
     "ReplayBuffer",
+    "Ring",
     "Trained",
     "adam",
     "check_env",
@@ -224,6 +227,56 @@ def q_values(q_net: nn.Module, obs) -> np.ndarray:
 # -------------------------------------------------------------------------------------------
 # replay memories
 # -------------------------------------------------------------------------------------------
+class Ring:
+    r"""A ring buffer: ``capacity`` rows of named numpy arrays, written in a circle (once
+    full, each new row overwrites the oldest: FIFO) and sampled uniformly, with replacement,
+    among the filled rows. The one circular memory of the deep learners: :class:`ReplayBuffer`
+    (a transition per environment step) and :func:`rl101.alphazero.train`'s training
+    positions (a batch of positions per iteration) are rings.
+
+    ``fields``: name -> ``(shape, dtype)`` of one row; the array ``self.<name>`` has shape
+    ``(capacity, *shape)``. ``pos`` is the slot the next row goes to, ``size`` the number of
+    filled slots.
+    """
+
+    def __init__(self, capacity: int, **fields: tuple[tuple[int, ...], Any]) -> None:
+        self.capacity = _checks.check_positive_int(capacity, "capacity")
+        self.fields = tuple(fields)
+        for name, (shape, dtype) in fields.items():
+            setattr(self, name, np.zeros((self.capacity, *shape), dtype=dtype))
+        self.pos = 0          # the slot that the next row goes to
+        self.size = 0         # the number of filled slots
+
+    def __len__(self) -> int:
+        return self.size
+
+    def _advance(self, k: int) -> int:
+        """Claim the next ``k`` slots (``(first + arange(k)) % capacity``); returns
+        ``first``."""
+        first = self.pos
+        self.pos = (first + k) % self.capacity
+        self.size = min(self.size + k, self.capacity)
+        return first
+
+    def put(self, **rows: np.ndarray) -> np.ndarray:
+        """Write ``k`` rows of every field (each array (k, *shape)) to the next ``k`` slots
+        and return them (k,); with ``k`` above the capacity the last ``capacity`` rows stay."""
+        if set(rows) != set(self.fields):
+            raise ValueError(f"put needs the fields {', '.join(self.fields)}; got "
+                             f"{', '.join(rows)}")
+        k = len(next(iter(rows.values())))
+        idx = (self._advance(k) + np.arange(k)) % self.capacity
+        for name, values in rows.items():
+            getattr(self, name)[idx] = values
+        return idx
+
+    def sample_slots(self, batch_size: int, rng: np.random.Generator) -> np.ndarray:
+        """``batch_size`` filled slots (int64), uniformly with replacement."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty buffer")
+        return rng.integers(self.size, size=batch_size)
+
+
 class Batch(NamedTuple):
     """A minibatch of ``B`` transitions, numpy arrays.
 
@@ -242,7 +295,7 @@ class Batch(NamedTuple):
     weight: np.ndarray
 
 
-class ReplayBuffer:
+class ReplayBuffer(Ring):
     r"""A replay memory :math:`\mathcal{D}` of capacity :math:`N` (Lin, 1992; Mnih et al.).
 
     :meth:`add` stores :math:`(x, a, r, x', \text{terminated})` in a circular array: once
@@ -257,35 +310,26 @@ class ReplayBuffer:
     """
 
     def __init__(self, capacity: int, obs_dim: int, *, act_dim: int | None = None) -> None:
-        self.capacity = _checks.check_positive_int(capacity, "capacity")
+        capacity = _checks.check_positive_int(capacity, "capacity")
         self.obs_dim = _checks.check_positive_int(obs_dim, "obs_dim")
         # act_dim=None: one integer action per transition (a Discrete space); an int: a
         # float32 action vector (act_dim,) per transition (a Box space, as for SAC)
         self.act_dim = None if act_dim is None else _checks.check_positive_int(act_dim,
                                                                                 "act_dim")
-        self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.action = (np.zeros(self.capacity, dtype=np.int64) if act_dim is None else
-                       np.zeros((self.capacity, self.act_dim), dtype=np.float32))
-        self.reward = np.zeros(self.capacity, dtype=np.float32)
-        self.terminated = np.zeros(self.capacity, dtype=np.float32)
-        self.pos = 0          # the slot that the next transition goes to
-        self.size = 0         # the number of filled slots
-
-    def __len__(self) -> int:
-        return self.size
+        action = ((), np.int64) if act_dim is None else ((self.act_dim,), np.float32)
+        super().__init__(capacity, obs=((self.obs_dim,), np.float32),
+                         next_obs=((self.obs_dim,), np.float32), action=action,
+                         reward=((), np.float32), terminated=((), np.float32))
 
     def add(self, obs, action: int, reward: float, next_obs, terminated: bool) -> int:
         """Store one transition; returns the slot it went to."""
-        i = self.pos
+        i = self._advance(1)
         self.obs[i] = np.asarray(obs, dtype=np.float32).reshape(self.obs_dim)
         self.next_obs[i] = np.asarray(next_obs, dtype=np.float32).reshape(self.obs_dim)
         self.action[i] = int(action) if self.act_dim is None else \
             np.asarray(action, dtype=np.float32).reshape(self.act_dim)
         self.reward[i] = float(reward)
         self.terminated[i] = float(bool(terminated))
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
         return i
 
     def _batch(self, idx: np.ndarray, weight: np.ndarray | None = None) -> Batch:
@@ -304,7 +348,7 @@ class ReplayBuffer:
         """``batch_size`` transitions drawn uniformly (with replacement) among the filled
         slots."""
         n = self._check_sample(batch_size, rng)
-        return self._batch(rng.integers(self.size, size=n))
+        return self._batch(self.sample_slots(n, rng))
 
 
 # -------------------------------------------------------------------------------------------

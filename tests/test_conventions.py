@@ -526,8 +526,9 @@ def test_one_definition_of_each_shared_piece():
     assert pg.value_loss is ac.value_loss is _deep.value_loss
     assert ac.MLP is _deep.MLP and issubclass(dqn.QNetwork, _deep.MLP)
     assert dqn.ReplayBuffer is _deep.ReplayBuffer and dqn.evaluate is ac.evaluate
-    for module in (pg, ac, az):
+    for module in (dqn, pg, ac, az):
         assert module.Trained is _deep.Trained, module.__name__
+    assert issubclass(dqn.ReplayBuffer, _deep.Ring)
 
 
 def test_the_kernel_view_withholds_every_file_of_the_deep_packages(tmp_path):

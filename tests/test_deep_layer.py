@@ -227,6 +227,48 @@ def test_ring_buffer_overwrites_the_oldest_and_holds_vector_actions():
     assert discrete.action.dtype == np.int64
 
 
+def test_ring_puts_batches_in_a_circle_and_samples_the_filled_slots():
+    ring = _deep.Ring(5, x=((2,), np.float32), z=((), np.float32))
+    assert_array_equal(ring.put(x=np.ones((3, 2)), z=[0, 1, 2]), [0, 1, 2])
+    assert (ring.pos, len(ring)) == (3, 3)
+    # a batch that runs past the end wraps around and overwrites the oldest rows
+    assert_array_equal(ring.put(x=np.zeros((4, 2)), z=[3, 4, 5, 6]), [3, 4, 0, 1])
+    assert_array_equal(ring.z, [5, 6, 2, 3, 4])
+    assert (ring.pos, len(ring)) == (2, 5)
+    # more rows than the capacity: the last five stay, in ring order
+    ring.put(x=np.zeros((7, 2)), z=np.arange(10, 17))
+    assert_array_equal(ring.z, [13, 14, 15, 16, 12])   # slots 2, 3, 4, 0, 1, 2, 3
+    # uniform among the filled slots only, with replacement, from rng
+    half = _deep.Ring(10, z=((), np.int64))
+    half.put(z=np.arange(4))
+    slots = half.sample_slots(4000, np.random.default_rng(1))
+    assert_array_equal(slots, np.random.default_rng(1).integers(4, size=4000))
+    assert set(slots.tolist()) == {0, 1, 2, 3}
+    with pytest.raises(ValueError, match="fields x, z"):
+        ring.put(x=np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="empty"):
+        _deep.Ring(3, z=((), float)).sample_slots(1, np.random.default_rng(0))
+
+
+def test_replay_and_alphazero_use_the_one_ring(monkeypatch):
+    assert issubclass(dqn.ReplayBuffer, _deep.Ring)
+    puts = []
+
+    class Spy(_deep.Ring):
+        def put(self, **rows):
+            puts.append((self.capacity, len(rows["z"])))
+            return super().put(**rows)
+
+    import rl101.alphazero.training as training
+
+    monkeypatch.setattr(training, "Ring", Spy)
+    t = az.train("tictactoe", rng=np.random.default_rng(0), n_iterations=2,
+                 games_per_iteration=2, n_simulations=4, hidden=8, batch_size=8,
+                 steps_per_iteration=1, buffer_size=40, augment=False)
+    assert [c for c, _ in puts] == [40, 40]
+    assert [n for _, n in puts] == np.diff([0, *t.history["positions"]]).tolist()
+
+
 # -- one result type -------------------------------------------------------------------------
 def test_one_trained_type_acts_by_its_kind():
     g = _g(0)
@@ -261,7 +303,7 @@ def test_one_trained_type_acts_by_its_kind():
                                 encode, {})
     with pytest.raises(ValueError, match="no value network"):
         no_baseline.value(0)
-    for module in (pg, ac, az):
+    for module in (dqn, pg, ac, az):
         assert module.Trained is _deep.Trained
 
 

@@ -9,7 +9,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import torch
 
-from rl101._deep import Trained
+from rl101._deep import Ring, Trained
 from rl101._units import sample_index
 from rl101.alphazero.network import PolicyValueNet, _check_count, loss_terms
 from rl101.alphazero.search import BatchMCTS, network_evaluator, visit_policy
@@ -150,11 +150,9 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
         net = PolicyValueNet(2 * game.rows * game.cols, A, hidden, generator=gen)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     evaluate = network_evaluator(net, game)
-    buf_x = np.zeros((buffer_size, 2 * game.rows * game.cols), dtype=np.float32)
-    buf_pi = np.zeros((buffer_size, A), dtype=np.float32)
-    buf_z = np.zeros(buffer_size, dtype=np.float32)
-    buf_legal = np.zeros((buffer_size, A), dtype=bool)
-    size = pos = 0
+    # the training positions: a FIFO ring of buffer_size (encoded state, pi, z, legal moves)
+    memory = Ring(buffer_size, x=((2 * game.rows * game.cols,), np.float32),
+                  pi=((A,), np.float32), z=((), np.float32), legal=((A,), bool))
     rows, losses = [], []
     t0, c0 = time.perf_counter(), time.process_time()
     n_games = n_positions = 0
@@ -179,19 +177,16 @@ def _train(game, *, rng, n_iterations, games_per_iteration, n_simulations, c_puc
         S, PI, Z = np.concatenate(xs), np.concatenate(pis), np.concatenate(zs)
         X, L = game.encode_batch(S), game.legal_batch(S)
         n_new = len(Z)
-        idx = (pos + np.arange(n_new)) % buffer_size
-        buf_x[idx], buf_pi[idx], buf_z[idx], buf_legal[idx] = X, PI, Z, L
-        pos = (pos + n_new) % buffer_size
-        size = min(size + n_new, buffer_size)
+        memory.put(x=X, pi=PI, z=Z, legal=L)
         net.train()
         steps = steps_per_iteration or max(1, 2 * n_new // batch_size)
         sums = np.zeros(3)
         for _ in range(steps):
-            b = rng.integers(size, size=batch_size)
-            logits, v = net(torch.as_tensor(buf_x[b]))
-            terms = loss_terms(logits, v, torch.as_tensor(buf_pi[b]), torch.as_tensor(buf_z[b]),
-                               params=list(net.parameters()), c=c,
-                               legal=torch.as_tensor(buf_legal[b]))
+            b = memory.sample_slots(batch_size, rng)
+            logits, v = net(torch.as_tensor(memory.x[b]))
+            terms = loss_terms(logits, v, torch.as_tensor(memory.pi[b]),
+                               torch.as_tensor(memory.z[b]), params=list(net.parameters()),
+                               c=c, legal=torch.as_tensor(memory.legal[b]))
             opt.zero_grad()
             terms["loss"].backward()
             opt.step()
