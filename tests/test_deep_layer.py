@@ -269,6 +269,23 @@ def test_replay_and_alphazero_use_the_one_ring(monkeypatch):
     assert [n for _, n in puts] == np.diff([0, *t.history["positions"]]).tolist()
 
 
+# -- the critic's loss ------------------------------------------------------------------------
+def test_value_loss_clips_the_new_value_around_the_old_one():
+    v = torch.tensor([0.0, 1.0, 3.0, -2.0], requires_grad=True)
+    G, old = torch.tensor([1.0, 1.0, 0.0, 0.0]), torch.zeros(4)
+    assert_allclose(_deep.value_loss(v, G).item(), (1 + 0 + 9 + 4) / 4)
+    # per sample max((G - V)^2, (G - old - clip(V - old, -0.5, 0.5))^2):
+    # max(1, 1), max(0, 0.25), max(9, 0.25), max(4, 0.25) -- the last clips from below
+    clipped = _deep.value_loss(v, G, old, clip=0.5)
+    assert_allclose(clipped.item(), (1 + 0.25 + 9 + 4) / 4)
+    clipped.backward()
+    # the gradient flows through the larger branch: d/dV (G - V)^2 / 4 where it is unclipped,
+    # 0 where the clipped branch (a constant beyond the clip) is the larger one
+    assert_allclose(v.grad.numpy(), [-0.5, 0.0, 1.5, -1.0])
+    with pytest.raises(ValueError, match=r"target \(3,\) must have the shape of value \(4,\)"):
+        _deep.value_loss(v, G[:3])
+
+
 # -- one result type -------------------------------------------------------------------------
 def test_one_trained_type_acts_by_its_kind():
     g = _g(0)

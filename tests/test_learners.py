@@ -293,6 +293,91 @@ def test_sac_actor_increases_q():
     assert_allclose(q, [-0.25, -0.25], atol=0.15)   # Q(x, 0) = -(0 - 0.5)^2
 
 
+class _Steps(gym.Env):
+    """A continuous task with reward 1 per step, cut by a time limit after 5 steps."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(1, dtype=np.float32), 1.0, False, self.t == 5, {}
+
+
+def test_sac_records_returns_steps_and_calls_back_every_1000_steps():
+    """Before learning starts SAC acts at random and takes no gradient step (cheap): the
+    history adds each step's reward (return 5 per episode), the callback comes at its
+    default cadence, every 1,000 steps, and after the last step, and info counts the
+    steps; the actor's weights come from rng alone and torch's global generator is left
+    alone (two runs from one seed give the same actor)."""
+    seen = []
+    state = torch.get_rng_state()
+    t = ac.sac(_Steps(), n_steps=1005, rng=_rng(0), hidden=8, learning_starts=10**6,
+               callback=lambda step, trained: seen.append(step))
+    assert torch.equal(torch.get_rng_state(), state)
+    assert seen == [1000, 1005] and [s for s, _ in t.info["evaluations"]] == seen
+    assert t.info["steps"] == 1005 and t.info["updates"] == 0
+    assert_array_equal(t.history["return"], 5.0)
+    assert_array_equal(t.history["length"], 5)
+    assert_array_equal(t.history["step"], 5 * np.arange(1, 202))
+    again = ac.sac(_Steps(), n_steps=5, rng=_rng(0), hidden=8, learning_starts=10**6)
+    for p, q in zip(t.actor.parameters(), again.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_sac_learns_its_temperature():
+    """alpha=None learns the temperature with its own optimiser: it moves from 1."""
+    t = ac.sac(Target(), n_steps=40, rng=_rng(0), hidden=8, batch_size=8, learning_starts=10)
+    alphas = t.info["alpha"]
+    assert alphas[0] == 1.0 and len(alphas) == 31 and alphas[-1] != 1.0
+
+
+def test_sac_names_itself_and_the_argument_in_its_errors():
+    env, rng = Target(), _rng(0)
+    with pytest.raises(TypeError, match=r"^sac: rng"):
+        ac.sac(env, n_steps=5, rng=0)
+    with pytest.raises(TypeError, match=r"^sac needs a Box"):
+        ac.sac(gym.make("CartPole-v1"), n_steps=5, rng=rng)
+    with pytest.raises(ValueError, match=r"^sac: lr must be positive"):
+        ac.sac(env, n_steps=5, rng=rng, lr=0.0)
+    with pytest.raises(TypeError, match=r"^sac: target_entropy must be a number"):
+        ac.sac(env, n_steps=5, rng=rng, target_entropy="high")
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_on_policy_names_itself_and_the_argument_in_its_errors(algo):
+    learner, rng = getattr(ac, algo), _rng(0)
+    cases = [({"n_envs": 0}, "n_envs"), ({"lr": 0.0}, "lr")]
+    if algo == "ppo":                        # a2c takes one pass: it has no n_epochs
+        cases.append(({"n_epochs": 0}, "n_epochs"))
+    for kw, arg in cases:
+        with pytest.raises(ValueError, match=rf"^{algo}: {arg} must be"):
+            learner(Bandit(), n_steps=8, rng=rng, **kw)
+
+
+def test_ppo_info_clip_fraction_and_callback_at_the_end(capsys):
+    """One rollout of 4 x 8 steps, 2 epochs of 2 minibatches: info says the steps; the
+    clip fraction of the first minibatch is 0 (the policy has not moved yet: every ratio
+    is 1) and each one is the share of |ratio - 1| > clip, in [0, 1]; a callback whose
+    cadence is longer than the run is called once, after the last update; progress=True
+    draws a bar named after the learner."""
+    seen = []
+    t = ac.ppo(Bandit(), n_steps=64, rng=_rng(0), n_envs=4, rollout=8, hidden=8, lr=0.5,
+               n_epochs=2, batch_size=16, callback=lambda step, trained: seen.append(step),
+               callback_every=10_000, progress=True)
+    assert t.info["steps"] == 64 and t.info["updates"] == 8 and t.info["seconds"] > 0
+    fractions = t.info["clip_fraction"]
+    assert len(fractions) == 8 and fractions[0] == 0.0
+    assert all(0.0 <= f <= 1.0 for f in fractions) and max(fractions) > 0.0  # lr 0.5 moves
+    assert seen == [64]
+    assert "ppo" in capsys.readouterr().err
+
+
 def test_sac_rejects_a_negative_temperature():
     with pytest.raises(ValueError, match="alpha"):
         ac.sac(Target(), n_steps=10, rng=_rng(0), alpha=-0.1)
