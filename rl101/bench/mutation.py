@@ -7,6 +7,7 @@ of the functions in :data:`SAMPLE`, then print the table by function (the first 
 every mutant of the configured files, which takes minutes: mutmut needs them to number them)::
 
     nice -n 19 python -m rl101.bench.mutation --run      # mutmut on the sample, then the table
+    nice -n 19 python -m rl101.bench.mutation --run --only rl101.dqn.x_dqn   # one function
     python -m rl101.bench.mutation                       # the table of the last run
     python -m rl101.bench.mutation --survivors           # and each surviving mutant's diff
 
@@ -39,29 +40,47 @@ SAMPLE = {
     "rl101._units.x_returns_to_go": 10,
     "rl101._units.x_sample_index": 5,
     "rl101._deep.x_value_loss": 5,
+    # dqn()'s loop: its behavioural tests in test_learners and the focused dqn tests that
+    # [tool.mutmut] adds to the selection (the loop replayed from the units, the switches):
+    # a few CPU-seconds per mutant instead of the ~40 of all of test_dqn. (count, seed): drawn
+    # from its own generator, so that its sample does not depend on the others' mutant
+    # counts and it can run alone (--only)
+    "rl101.dqn.x_dqn": (40, 8),
 }
 SEED = 18
 #: the functions of the table (all of SAMPLE)
 TARGETS = tuple(f + "__mutmut_*" for f in SAMPLE)
 
 
-def sample(mutants: Path = Path("mutants"), seed: int = SEED) -> list[str]:
-    """The seeded sample of mutant names: ``SAMPLE[f]`` of function ``f``'s mutants, drawn
-    without replacement by ``np.random.default_rng(seed)`` in the order of :data:`SAMPLE`."""
+def sample(mutants: Path = Path("mutants"), seed: int = SEED,
+           only: set[str] | None = None) -> list[str]:
+    """The seeded sample of mutant names: ``k`` of function ``f``'s mutants for each entry
+    ``f: k`` of :data:`SAMPLE`, drawn without replacement by one
+    ``np.random.default_rng(seed)`` in the order of :data:`SAMPLE`; an entry ``f: (k, s)``
+    draws from its own ``np.random.default_rng(s)``. ``only``: the sample of these functions
+    alone (the same names as in the whole sample)."""
     import numpy as np
 
     counts = Counter()
     for meta in mutants.rglob("*.py.meta"):
         for key in json.loads(meta.read_text()).get("exit_code_by_key", {}):
             counts[re.sub(r"__mutmut_\d+$", "", key)] += 1
-    rng = np.random.default_rng(seed)
+    shared = np.random.default_rng(seed)
+    # the shared sequence is drawn only when a function that uses it is wanted
+    need_shared = only is None or any(not isinstance(SAMPLE[f], tuple) for f in only)
     names = []
-    for function, k in SAMPLE.items():
+    for function, spec in SAMPLE.items():
+        k, own = spec if isinstance(spec, tuple) else (spec, None)
+        if (own is None and not need_shared) or (own is not None and only
+                                                  and function not in only):
+            continue
         n = counts[function]
         if n == 0:
             raise SystemExit(f"no mutants of {function}: run mutmut once to generate them")
+        rng = shared if own is None else np.random.default_rng(own)
         idx = np.sort(rng.choice(np.arange(1, n + 1), size=min(k, n), replace=False))
-        names += [f"{function}__mutmut_{i}" for i in idx]
+        if only is None or function in only:
+            names += [f"{function}__mutmut_{i}" for i in idx]
     return names
 
 
@@ -126,9 +145,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", action="store_true", help="run mutmut on TARGETS first")
     parser.add_argument("--survivors", action="store_true", help="show each survivor's diff")
+    parser.add_argument("--only", metavar="FUNCTION", action="append",
+                        help="with --run: only this function's part of the sample (a key of "
+                             "SAMPLE, e.g. rl101.dqn.x_dqn; repeatable)")
     args = parser.parse_args(argv)
+    if args.only and not set(args.only) <= set(SAMPLE):
+        parser.error(f"--only takes keys of SAMPLE: {', '.join(SAMPLE)}")
     if args.run:
-        subprocess.run(["mutmut", "run", *sample(), "--max-children", "1"], check=False)
+        names = sample(only=set(args.only) if args.only else None)
+        subprocess.run([sys.executable, "-m", "mutmut", "run", *names, "--max-children", "1"],
+                       check=False)
     print(table(results()))
     if args.survivors:
         for name in survivors():
