@@ -2,7 +2,8 @@
 of a loop, or of a unit it calls, the fast tests fail to notice.
 
 Run mutmut 3 (a dev dependency; ``[tool.mutmut]`` in ``pyproject.toml`` selects the tests:
-``tests/test_learners.py`` and ``tests/test_deep_layer.py``) on a seeded sample of the mutants
+``tests/test_learners.py``, ``tests/test_deep_layer.py`` and a few fast ``tests/test_dqn.py``
+tests of dqn()'s loop) on a seeded sample of the mutants
 of the functions in :data:`SAMPLE`, then print the table by function (the first run generates
 every mutant of the configured files, which takes minutes: mutmut needs them to number them)::
 
