@@ -293,6 +293,91 @@ def test_sac_actor_increases_q():
     assert_allclose(q, [-0.25, -0.25], atol=0.15)   # Q(x, 0) = -(0 - 0.5)^2
 
 
+class _Steps(gym.Env):
+    """A continuous task with reward 1 per step, cut by a time limit after 5 steps."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.zeros(1, dtype=np.float32), 1.0, False, self.t == 5, {}
+
+
+def test_sac_records_returns_steps_and_calls_back_every_1000_steps():
+    """Before learning starts SAC acts at random and takes no gradient step (cheap): the
+    history adds each step's reward (return 5 per episode), the callback comes at its
+    default cadence, every 1,000 steps, and after the last step, and info counts the
+    steps; the actor's weights come from rng alone and torch's global generator is left
+    alone (two runs from one seed give the same actor)."""
+    seen = []
+    state = torch.get_rng_state()
+    t = ac.sac(_Steps(), n_steps=1005, rng=_rng(0), hidden=8, learning_starts=10**6,
+               callback=lambda step, trained: seen.append(step))
+    assert torch.equal(torch.get_rng_state(), state)
+    assert seen == [1000, 1005] and [s for s, _ in t.info["evaluations"]] == seen
+    assert t.info["steps"] == 1005 and t.info["updates"] == 0
+    assert_array_equal(t.history["return"], 5.0)
+    assert_array_equal(t.history["length"], 5)
+    assert_array_equal(t.history["step"], 5 * np.arange(1, 202))
+    again = ac.sac(_Steps(), n_steps=5, rng=_rng(0), hidden=8, learning_starts=10**6)
+    for p, q in zip(t.actor.parameters(), again.actor.parameters(), strict=True):
+        assert torch.equal(p, q)
+
+
+def test_sac_learns_its_temperature():
+    """alpha=None learns the temperature with its own optimiser: it moves from 1."""
+    t = ac.sac(Target(), n_steps=40, rng=_rng(0), hidden=8, batch_size=8, learning_starts=10)
+    alphas = t.info["alpha"]
+    assert alphas[0] == 1.0 and len(alphas) == 31 and alphas[-1] != 1.0
+
+
+def test_sac_names_itself_and_the_argument_in_its_errors():
+    env, rng = Target(), _rng(0)
+    with pytest.raises(TypeError, match=r"^sac: rng"):
+        ac.sac(env, n_steps=5, rng=0)
+    with pytest.raises(TypeError, match=r"^sac needs a Box"):
+        ac.sac(gym.make("CartPole-v1"), n_steps=5, rng=rng)
+    with pytest.raises(ValueError, match=r"^sac: lr must be positive"):
+        ac.sac(env, n_steps=5, rng=rng, lr=0.0)
+    with pytest.raises(TypeError, match=r"^sac: target_entropy must be a number"):
+        ac.sac(env, n_steps=5, rng=rng, target_entropy="high")
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_on_policy_names_itself_and_the_argument_in_its_errors(algo):
+    learner, rng = getattr(ac, algo), _rng(0)
+    cases = [({"n_envs": 0}, "n_envs"), ({"lr": 0.0}, "lr")]
+    if algo == "ppo":                        # a2c takes one pass: it has no n_epochs
+        cases.append(({"n_epochs": 0}, "n_epochs"))
+    for kw, arg in cases:
+        with pytest.raises(ValueError, match=rf"^{algo}: {arg} must be"):
+            learner(Bandit(), n_steps=8, rng=rng, **kw)
+
+
+def test_ppo_info_clip_fraction_and_callback_at_the_end(capsys):
+    """One rollout of 4 x 8 steps, 2 epochs of 2 minibatches: info says the steps; the
+    clip fraction of the first minibatch is 0 (the policy has not moved yet: every ratio
+    is 1) and each one is the share of |ratio - 1| > clip, in [0, 1]; a callback whose
+    cadence is longer than the run is called once, after the last update; progress=True
+    draws a bar named after the learner."""
+    seen = []
+    t = ac.ppo(Bandit(), n_steps=64, rng=_rng(0), n_envs=4, rollout=8, hidden=8, lr=0.5,
+               n_epochs=2, batch_size=16, callback=lambda step, trained: seen.append(step),
+               callback_every=10_000, progress=True)
+    assert t.info["steps"] == 64 and t.info["updates"] == 8 and t.info["seconds"] > 0
+    fractions = t.info["clip_fraction"]
+    assert len(fractions) == 8 and fractions[0] == 0.0
+    assert all(0.0 <= f <= 1.0 for f in fractions) and max(fractions) > 0.0  # lr 0.5 moves
+    assert seen == [64]
+    assert "ppo" in capsys.readouterr().err
+
+
 def test_sac_rejects_a_negative_temperature():
     with pytest.raises(ValueError, match="alpha"):
         ac.sac(Target(), n_steps=10, rng=_rng(0), alpha=-0.1)
@@ -575,6 +660,34 @@ def test_self_play_plays_the_most_visited_move_after_the_temperature_moves():
         assert z[0] == data.outcomes[g]
         assert_array_equal(z[1:], -z[:-1])
     assert set(np.unique(data.outcomes)) <= {-1.0, 0.0, 1.0}
+
+
+def test_self_play_z_is_the_final_board_from_the_movers_view():
+    """Each recorded z against the final board of its game: the game ends one move after its
+    last recorded position; that move either fills the board (the only legal move left, so
+    the final board is known) or wins for its mover (a tic-tac-toe game can end early no other
+    way). The winner seen from each recorded position's mover gives z, and from the first
+    player's, ``outcomes``. A self-play that scored the games for the wrong player (outcomes
+    and z flipped together, which the alternation test cannot see) fails here."""
+    game = games.TicTacToe()
+    data = az.self_play(game, az.uniform_evaluator(game), n_games=24, n_simulations=8,
+                        rng=np.random.default_rng(3), temperature_moves=9,
+                        dirichlet_alpha=None)
+    start = np.concatenate([[0], np.cumsum(data.lengths)])
+    for g, L in enumerate(data.lengths):
+        last = tuple(int(v) for v in data.states[start[g] + L - 1])
+        # the moves that end the game from the last recorded position, and their result for
+        # the one who plays them (terminal_value is for the player to move after it)
+        ends = {-game.terminal_value(game.play(last, a)) for a in game.legal_moves(last)
+                if game.terminal_value(game.play(last, a)) is not None}
+        assert len(ends) == 1, (g, ends)             # every ending move gives the same result
+        last_mover = ends.pop()                      # +1: the last mover won; 0: a draw
+        plies_to_last = L - 1 - np.arange(L)         # the mover at ply k is the last mover's
+        expected = last_mover * (-1.0) ** plies_to_last   # ... opponent when this is odd
+        assert_array_equal(data.z[start[g]:start[g + 1]], expected, err_msg=f"game {g}")
+        assert data.outcomes[g] == expected[0]
+    # both players win some of these games, so a flipped sign cannot pass by symmetry
+    assert {-1.0, 1.0} <= set(data.outcomes.tolist())
 
 
 class _Constant(gym.Env):
