@@ -5,10 +5,17 @@ Greps the math of ``book/07..11-*.md`` and of the markdown cells of the exercise
 a deck's or a paper's symbol, with a translation: such lines carry the words "our" or
 "Gymnasium" or "S&B" next to it, or quote the deck (a "store the transitions" quotation of
 the Aguzzi deck), and are allowed.
+
+The docstrings of ``rl101/fa/*`` and ``rl101/pg.py`` are held to the same table: their maths
+(``:math:`...``` and ``.. math::`` blocks) is grepped with ``RETIRED`` and ``DOC_RETIRED``,
+patterns for the forms Sutton & Barto's chapters 9-13 use (features ``x(s)``, ``x_i``,
+states ``s``, ``s_l``, ``S_tau``). Argument and field names (``x``, ``s``, ``s2``) are part
+of the API contract and are code, not maths: they are not checked.
 """
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 
@@ -37,6 +44,16 @@ RETIRED = [
     (r"\bP\(x(_[0-9t])?, a\)", "the search's prior is p(x, a); P is the transition function"),
     (r"\\tau\\?,? ?\\theta \+|\(1 - \\tau\)\\?,? ?\\theta\^-", r"the Polyak rate is \xi"),
 ]
+
+# forms of the state and the features that docstrings (reST maths) used; not on the pages
+DOC_RETIRED = [
+    (r"\\mathbf\{x\}(_|'|\^\\top|\\mathbf)|\\mathbf\{x\}\]|\b[a-z]_[a-z]\(s\)",
+     r"features are \boldsymbol\phi(x), \boldsymbol\phi_t, \phi_i(x)"),
+    (r"[(,\[]\s*s('|_[0-9a-z]|'_[a-z])?\s*[,)\]]|\bS_(\\tau|[0-9a-z])\b|\\sum_s\b|\|s -",
+     "a state is x (x', x_t, x_l)"),
+    (r"\\hat v\(s\b|\bs'_", "a state is x"),
+]
+DOCSTRING_FILES = sorted((ROOT / "rl101" / "fa").glob("*.py")) + [ROOT / "rl101" / "pg.py"]
 
 MATH = re.compile(r"\$\$[\s\S]*?\$\$|\$[^$\n]+?\$")
 ALLOWED = ("our ", "Gymnasium", "S&B", "Sutton & Barto write", "store the transitions",
@@ -102,3 +119,66 @@ def test_intro_table_names_the_deep_symbols():
     for symbol in (r"\boldsymbol\phi(x)", r"\theta^-", r"\xi", r"\omega", r"\nu", r"\psi",
                    r"\zeta_t^{(n)}", r"\zeta_t^\lambda", r"p(x, a)"):
         assert symbol in intro, f"the intro's notation table does not define {symbol}"
+
+
+_DOC_MATH = re.compile(r":math:`([^`]+)`|\.\. math::(.*(?:\n[ \t]+\S.*)*)")
+
+
+def _docstrings(path):
+    """(line number, docstring) of the module, its classes and functions."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef)):
+            doc = ast.get_docstring(node, clean=False)
+            if doc:
+                yield node.body[0].lineno, doc
+
+
+def _doc_retired(doc: str) -> list[str]:
+    found = []
+    for m in _DOC_MATH.finditer(doc):
+        math = m.group(1) or m.group(2)
+        line = doc[doc.rfind("\n", 0, m.start()) + 1:doc.find("\n", m.start())]
+        if any(word in line for word in ALLOWED) or "write" in line:
+            continue  # a translation ("Sutton & Barto write x(s)")
+        for pattern, instead in RETIRED + DOC_RETIRED:
+            if re.search(pattern, math):
+                found.append(f"{' '.join(math.split())[:60]!r}: {instead}")
+    return found
+
+
+def test_there_are_docstring_files():
+    names = [p.name for p in DOCSTRING_FILES]
+    assert names == ["__init__.py", "control.py", "features.py", "prediction.py", "pg.py"]
+
+
+@pytest.mark.parametrize("path", DOCSTRING_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_docstrings_have_no_retired_symbol(path):
+    found = [f"line {n}: {f}" for n, doc in _docstrings(path) for f in _doc_retired(doc)]
+    assert not found, f"{path.name}'s docstrings use retired symbols:\n" + "\n".join(found)
+
+
+@pytest.mark.parametrize("example", [
+    r":math:`\hat v(s, \mathbf{w}) = \mathbf{w}^\top \mathbf{x}(s)`",
+    r":math:`\mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \delta_t \mathbf{x}_t`",
+    r":math:`\mathbf{A} = \sum_i \mathbf{x}_i (\mathbf{x}_i - \gamma \mathbf{x}'_i)^\top`",
+    r":math:`\mathbb{E}[\mathbf{x}\mathbf{x}^\top]`",
+    r":math:`x_i(s) = \exp(-\|s - c_i\|^2)`",
+    r":math:`\hat Q_n(s_l, a_l)`",
+    r":math:`\max_{a'} \hat Q_n(s'_l, a')`",
+    r":math:`\hat v(S_\tau, \mathbf{w})`",
+    r":math:`\|u\|_\mu^2 = \sum_s \mu(s) u(s)^2`",
+    r":math:`\hat q(s', a', \mathbf{w})`",
+    "the update\n\n    .. math:: \\mathbf{w} \\leftarrow \\mathbf{w} + \\alpha [G_t - \\hat v(S_t)]\n"
+    "              \\nabla \\hat v(S_t, \\mathbf{w})\n",
+])
+def test_the_docstring_patterns_catch_what_they_retire(example):
+    # every form the docstrings used before the notation pass is caught (a test that can fail)
+    assert _doc_retired(example), f"no pattern matches {example!r}"
+
+
+def test_the_docstring_patterns_allow_the_book_notation():
+    book = (r":math:`\hat v(x, \mathbf{w}) = \mathbf{w}^\top \boldsymbol\phi(x)`, "
+            r":math:`\hat Q_n(x'_l, a')`, :math:`\zeta_\tau^{(n)}`, :math:`\phi_i(x)`, "
+            r":math:`\rho_t = \pi(a_t|x_t) / b(a_t|x_t)`, :math:`\sum_x \mu(x) u(x)^2`")
+    assert not _doc_retired(book)

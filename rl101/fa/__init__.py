@@ -2,10 +2,11 @@ r"""Value-function approximation: features, semi-gradient TD and SARSA, LSTD, ap
 fitted Q-iteration, and the deadly triad.
 
 When the state space is too large for a table (the RL 101 deck's 7-DoF arm, Go, chess) the
-value is a function with parameters, :math:`\hat v(s, \mathbf{w}) = \mathbf{w}^\top
-\mathbf{x}(s)` for *linear* features :math:`\mathbf{x}(s) \in \mathbb{R}^d`.
+value is a function with parameters, :math:`\hat v(x, \mathbf{w}) = \mathbf{w}^\top
+\boldsymbol\phi(x)` for *linear* features :math:`\boldsymbol\phi(x) \in \mathbb{R}^d` of a state
+:math:`x` (the book's notation: Sutton & Barto write :math:`\mathbf{x}(s)`).
 
-* **Feature maps** (callables ``x = phi(states) -> (..., d)``): :class:`OneHot` (a table is the
+* **Feature maps** (callables ``phi(states) -> (..., d)``): :class:`OneHot` (a table is the
   special case), :class:`StateAggregation`, :class:`RBF`, and :class:`TileCoder` (vectorised,
   exactly one active tile per tiling, asymmetric offsets, optional hashing).
 * **Prediction** from recorded :class:`Transitions`: :func:`gradient_mc`,

@@ -21,7 +21,7 @@ from rl101.fa.prediction import _check_transitions, _size
 class LinearControl(NamedTuple):
     """The result of :func:`semi_gradient_sarsa`."""
 
-    w: np.ndarray        #: (A, n_features): q(s, a) = sum of w[a, active tiles of s]
+    w: np.ndarray        #: (A, n_features): q(x, a) = sum of w[a, active tiles of x]
     history: np.ndarray  #: one row per episode: return, length, terminated
 
 
@@ -39,11 +39,11 @@ def semi_gradient_sarsa(env, tiles: TileCoder, *, n_episodes: int, alpha: float,
     r"""Episodic semi-gradient SARSA with tile-coded action values, in a Gymnasium env.
 
     .. math:: \mathbf{w}_a \leftarrow \mathbf{w}_a + \alpha \left[r + \gamma\,
-              \hat q(s', a', \mathbf{w}) - \hat q(s, a, \mathbf{w})\right]
-              \mathbf{x}(s), \qquad \hat q(s, a) = \sum_{i \in \text{tiles}(s)} w_{a,i}
+              \hat q(x', a', \mathbf{w}) - \hat q(x, a, \mathbf{w})\right]
+              \boldsymbol\phi(x), \qquad \hat q(x, a) = \sum_{i \in \text{tiles}(x)} w_{a,i}
 
-    with :math:`a'` :math:`\varepsilon`-greedy in :math:`s'` (ties broken at random) and no
-    bootstrapping when :math:`s'` is terminal; a truncated episode (``truncated``) is cut
+    with :math:`a'` :math:`\varepsilon`-greedy in :math:`x'` (ties broken at random) and no
+    bootstrapping when :math:`x'` is terminal; a truncated episode (``truncated``) is cut
     without that terminal update. ``alpha`` is per update: Sutton & Barto's
     :math:`\alpha = 0.5/8` with 8 tilings is ``alpha=0.5 / 8``.
 
@@ -83,7 +83,7 @@ def semi_gradient_sarsa(env, tiles: TileCoder, *, n_episodes: int, alpha: float,
             ret += float(r)
             n += 1
             q = w[a, idx].sum()
-            # the semi-gradient of q = sum_i w[a, idx_i] is x(s): a tile index repeated by a
+            # the semi-gradient of q = sum_i w[a, idx_i] is phi(x): a tile index repeated by a
             # hash collision counts twice, hence np.add.at (w[a, idx] += ... adds it once)
             if terminated:
                 np.add.at(w[a], idx, alpha * (r - q))
@@ -217,13 +217,13 @@ def mountain_car_sarsa(*, n_runs: int, n_episodes: int, alpha,
 class QIteration(NamedTuple):
     """The result of :func:`approximate_q_iteration`."""
 
-    theta: np.ndarray  #: (A, d): Q(s, a) = theta[a] . x(s)
+    theta: np.ndarray  #: (A, d): Q(x, a) = theta[a] . phi(x)
     info: dict         #: n_iter, deltas (||theta_{n+1} - theta_n||_inf), history (optional)
 
 
 def _fit_per_action(X, a, y, rho, A):
     """argmin_theta sum_i rho_i (y_i - theta[a_i] . x_i)^2: one weighted least squares per
-    action (the features of (s, a) are x(s) in block a); minimum-norm where singular."""
+    action (the features of (x, a) are phi(x) in block a); minimum-norm where singular."""
     theta = np.zeros((A, X.shape[1]))
     sq = np.sqrt(rho)
     for b in range(A):
@@ -242,12 +242,12 @@ def approximate_q_iteration(transitions, features, *, n_actions: int, gamma: flo
     The RL 101 deck's three steps (after Busoniu et al. 2010), for :math:`n = 0, 1, \dots`:
 
     1. *update* on every sample :math:`l`:
-       :math:`q_l = (1 - \alpha)\, \hat Q_n(s_l, a_l) + \alpha \bigl(r_l + \gamma
-       \max_{a'} \hat Q_n(s'_l, a')\bigr)` (no max term when :math:`s'_l` is terminal);
+       :math:`q_l = (1 - \alpha)\, \hat Q_n(x_l, a_l) + \alpha \bigl(r_l + \gamma
+       \max_{a'} \hat Q_n(x'_l, a')\bigr)` (no max term when :math:`x'_l` is terminal);
     2. *projection* back onto the representable functions, by least squares:
 
        .. math:: \theta_{n+1} = \operatorname*{arg\,min}_{\theta} \sum_l \rho_l
-                 \left(q_l - \theta^\top F(s_l, a_l)\right)^2
+                 \left(q_l - \theta^\top F(x_l, a_l)\right)^2
 
        (an **arg min**: the deck's "offline least squares" slide writes argmax, which would
        have no solution);
@@ -255,8 +255,8 @@ def approximate_q_iteration(transitions, features, *, n_actions: int, gamma: flo
        ``tol``.
 
     With ``alpha = 1`` it is offline least-squares Q-iteration
-    (:func:`least_squares_q_iteration`). Features: :math:`F(s, a) = \mathbf{e}_a \otimes
-    \mathbf{x}(s)`, one weight vector per action, ``theta`` (A, d), so the fit splits into one
+    (:func:`least_squares_q_iteration`). Features: :math:`F(x, a) = \mathbf{e}_a \otimes
+    \boldsymbol\phi(x)`, one weight vector per action, ``theta`` (A, d), so the fit splits into one
     least-squares problem per action. With one-hot ``x`` and the weighted batch of
     :func:`mdp_transitions` each iteration is exactly one sweep of value iteration. Not a
     contraction in general: convergence depends "case to case on dynamics, feature vectors and
@@ -326,8 +326,8 @@ def least_squares_q_iteration(transitions, features, *, n_actions: int, gamma: f
     ``alpha = 1``,
 
     .. math:: \theta_{n+1} = \operatorname*{arg\,min}_\theta \sum_l
-              \Bigl(r_l + \gamma \max_{a'} \theta_n^\top F(s'_l, a')
-              - \theta^\top F(s_l, a_l)\Bigr)^2 .
+              \Bigl(r_l + \gamma \max_{a'} \theta_n^\top F(x'_l, a')
+              - \theta^\top F(x_l, a_l)\Bigr)^2 .
     """
     return approximate_q_iteration(transitions, features, n_actions=n_actions, gamma=gamma,
                                    n_iter=n_iter, alpha=1.0, **kwargs)
@@ -370,8 +370,8 @@ def fitted_q_iteration(transitions, *, n_actions: int, gamma: float, n_iter: int
 
     The RL 101 deck's "offline non-parametric approximate Q-iteration": for
     :math:`n = 0, 1, \dots`, build the regression set
-    :math:`\{((s_l, a_l),\, r_l + \gamma \max_{a'} \hat Q_n(s'_l, a'))\}` (no max term when
-    :math:`s'_l` is terminal) and fit :math:`\hat Q_{n+1}` by supervised learning, here an
+    :math:`\{((x_l, a_l),\, r_l + \gamma \max_{a'} \hat Q_n(x'_l, a'))\}` (no max term when
+    :math:`x'_l` is terminal) and fit :math:`\hat Q_{n+1}` by supervised learning, here an
     ensemble of extremely randomised trees (Geurts et al. 2006) on the inputs
     ``(state..., action)``. Riedmiller's NFQ (2005) is the same loop with a neural network
     (chapter 8). Trees average targets: the iteration cannot blow up, unlike linear

@@ -40,7 +40,7 @@ def _as_weights(w, d: int, name: str = "w") -> np.ndarray:
 class StateAggregation:
     r"""Group integer (or real) states into ``n_groups`` equal intervals of ``[low, high)``.
 
-    :math:`x_g(s) = 1` if :math:`s` falls in group :math:`g`, else 0; states outside
+    :math:`\phi_g(x) = 1` if :math:`x` falls in group :math:`g`, else 0; states outside
     ``[low, high)`` (terminal ends) have no active feature, so :math:`\hat v = 0` there. The
     1000-state walk of Sutton & Barto's figure 9.1 uses ``StateAggregation(1, 1001, 10)``:
     groups of 100 states. ``(...)`` -> ``(..., n_groups)``.
@@ -67,7 +67,7 @@ class StateAggregation:
 
 
 class RBF:
-    r"""Gaussian radial basis functions, :math:`x_i(s) = \exp(-\|s - c_i\|^2 / (2\sigma^2))`.
+    r"""Gaussian radial basis functions, :math:`\phi_i(x) = \exp(-\|x - c_i\|^2 / (2\sigma^2))`.
 
     ``centres`` (d, k) in a ``k``-dimensional state space; ``sigma`` a scalar or (k,) (one
     width per dimension). States ``(..., k)`` -> ``(..., d)`` (``k = 1``: states ``(...)``).
@@ -125,7 +125,7 @@ class TileCoder:
         Number of tilings (8); a power of two with ``offsets="asymmetric"`` is the book's
         recommendation.
 
-    ``active(s)`` returns the active tiles, ints of shape ``(..., n_tilings)``; calling the
+    ``active(states)`` returns the active tiles, ints of shape ``(..., n_tilings)``; calling the
     coder returns the binary features ``(..., n_features)``.
     """
 
@@ -183,9 +183,9 @@ class TileCoder:
         return (key % np.uint64(self.hash_size)).astype(np.int64)
 
     def __call__(self, s) -> np.ndarray:
-        r"""The features ``(..., n_features)``: :math:`x_i(s)` counts the tilings whose active
+        r"""The features ``(..., n_features)``: :math:`\phi_i(x)` counts the tilings whose active
         tile is feature ``i`` (0 or 1 without hashing; a hash collision makes it 2 or more,
-        so that :math:`\mathbf{w}^\top \mathbf{x}(s)` is the sum of ``w`` over
+        so that :math:`\mathbf{w}^\top \boldsymbol\phi(x)` is the sum of ``w`` over
         :meth:`active`)."""
         idx = self.active(s)
         x = np.zeros((*idx.shape[:-1], self.n_features))

@@ -78,7 +78,7 @@ def _check_transitions(batch, who: str) -> Transitions:
 
 
 def mdp_transitions(mdp: MDP) -> tuple[Transitions, np.ndarray]:
-    r"""Every transition :math:`(s, a, s')` of a known MDP with :math:`P(s, a, s') > 0` from a
+    r"""Every transition :math:`(x, a, x')` of a known MDP with :math:`P(x, a, x') > 0` from a
     non-terminal ``s``, and its probability as a weight: the "infinite data" batch.
 
     A least-squares fit weighted by ``P`` reproduces the expected backup exactly, so
@@ -103,20 +103,21 @@ def semi_gradient_td0_update(w, x, r: float, x2, done: bool, *, alpha: float,
     r"""One semi-gradient TD(0) update of linear weights, returned as a new vector.
 
     .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[r + \gamma\,
-              \mathbf{w}^\top \mathbf{x}(s') - \mathbf{w}^\top \mathbf{x}(s)\right]
-              \mathbf{x}(s)
+              \mathbf{w}^\top \boldsymbol\phi(x') - \mathbf{w}^\top \boldsymbol\phi(x)\right]
+              \boldsymbol\phi(x)
 
-    without the :math:`\gamma \mathbf{w}^\top \mathbf{x}(s')` term when ``done`` (``s'``
+    without the :math:`\gamma \mathbf{w}^\top \boldsymbol\phi(x')` term when ``done`` (:math:`x'`
     terminal, :math:`\hat v = 0` there). *Semi*-gradient: the target
-    :math:`r + \gamma \hat v(s', \mathbf{w})` is treated as a constant; only
-    :math:`\nabla_{\mathbf{w}} \hat v(s, \mathbf{w}) = \mathbf{x}(s)` is followed. The sign
-    is ``+``: it is gradient *descent* on :math:`\frac12 [\text{target} - \hat v(s)]^2`,
-    whose gradient is :math:`-[\text{target} - \hat v(s)]\,\mathbf{x}(s)`; the SCOOL deck's
+    :math:`r + \gamma \hat v(x', \mathbf{w})` is treated as a constant; only
+    :math:`\nabla_{\mathbf{w}} \hat v(x, \mathbf{w}) = \boldsymbol\phi(x)` is followed. The sign
+    is ``+``: it is gradient *descent* on :math:`\frac12 [\text{target} - \hat v(x)]^2`,
+    whose gradient is :math:`-[\text{target} - \hat v(x)]\,\boldsymbol\phi(x)`; the SCOOL deck's
     "computing V by gradient descent" slide writes ``V(x_{t+1}) <- V(x_t) - eta [...]``,
     which updates the wrong state with the wrong sign.
 
     With one-hot features this is tabular TD(0) (:func:`rl101.td.td0_update`): ``w`` is
-    ``V``. ``w``, ``x``, ``x2`` (d,) -> (d,).
+    ``V``. ``w``, ``x``, ``x2`` (d,) -> (d,): the arguments ``x`` and ``x2`` are the feature
+    vectors :math:`\boldsymbol\phi(x)` and :math:`\boldsymbol\phi(x')`, not states.
 
     Sutton & Barto (2018), section 9.3, equation 9.7 (the semi-gradient TD(0) box).
     """
@@ -147,10 +148,10 @@ def semi_gradient_td0(transitions, features, *, gamma: float, alpha: float, w0=N
     r"""Semi-gradient TD(0) evaluation from recorded transitions, in their order.
 
     .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[r + \gamma\,
-              \hat v(s', \mathbf{w}) - \hat v(s, \mathbf{w})\right] \mathbf{x}(s)
+              \hat v(x', \mathbf{w}) - \hat v(x, \mathbf{w})\right] \boldsymbol\phi(x)
 
     after every transition (:func:`semi_gradient_td0_update`); no bootstrapping from a
-    terminal ``s'``. Prediction only: the trajectories do not depend on ``w``, so they can be
+    terminal :math:`x'`. Prediction only: the trajectories do not depend on ``w``, so they can be
     recorded first (:func:`rl101.td.collect_episodes`,
     :func:`rl101.envs.approx.walk1000_transitions`).
 
@@ -158,7 +159,7 @@ def semi_gradient_td0(transitions, features, *, gamma: float, alpha: float, w0=N
     ----------
     transitions : Transitions or list of episodes
     features : feature map or ndarray (S, d)
-        ``x(s)``; a matrix is indexed by integer states.
+        ``phi(x)``; a matrix is indexed by integer states.
     gamma : float
     alpha : float
         Constant step size (Sutton & Barto's figure 9.2: 2e-4 with 10 groups).
@@ -207,21 +208,21 @@ def semi_gradient_td0(transitions, features, *, gamma: float, alpha: float, w0=N
 
 
 def _returns(batch: Transitions, gamma: float) -> np.ndarray:
-    """The return :math:`G_t` of every row, computed backwards inside each episode
+    r"""The return :math:`\zeta_t` of every row, computed backwards inside each episode
     (:func:`rl101._units.returns_to_go` with the episode ends; a truncated episode's last row
     has return ``r``: nothing is bootstrapped)."""
     return returns_to_go(batch.r, gamma, end=batch.end)
 
 
 def gradient_mc(transitions, features, *, gamma: float, alpha: float, w0=None) -> np.ndarray:
-    r"""Gradient Monte Carlo evaluation: regress :math:`\hat v(S_t)` on the returns.
+    r"""Gradient Monte Carlo evaluation: regress :math:`\hat v(x_t)` on the returns.
 
-    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[G_t - \hat v(S_t,
-              \mathbf{w})\right] \nabla \hat v(S_t, \mathbf{w}),
-              \qquad \nabla \hat v = \mathbf{x}(S_t)
+    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[\zeta_t - \hat v(x_t,
+              \mathbf{w})\right] \nabla \hat v(x_t, \mathbf{w}),
+              \qquad \nabla \hat v = \boldsymbol\phi(x_t)
 
     for :math:`t = 0, 1, \dots` of every episode, after the episode (the target
-    :math:`G_t` does not depend on ``w``: a true gradient method, converging to the
+    :math:`\zeta_t` does not depend on ``w``: a true gradient method, converging to the
     :math:`\mu`-weighted least-squares fit of :math:`v_\pi`). Inputs as
     :func:`semi_gradient_td0`; returns ``w`` (d,).
 
@@ -262,13 +263,13 @@ def n_step_semi_gradient_td(transitions, features, *, n: int, gamma: float, alph
                             ) -> np.ndarray:
     r"""n-step semi-gradient TD evaluation from recorded episodes, in their order.
 
-    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[G_{\tau:\tau+n} -
-              \hat v(S_\tau, \mathbf{w})\right] \mathbf{x}(S_\tau), \qquad
-              G_{\tau:\tau+n} = \sum_{i=\tau}^{h-1} \gamma^{i-\tau} r_i
-              + \gamma^{h-\tau}\, \hat v(S_h, \mathbf{w}),\ h = \min(\tau + n, T)
+    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \left[\zeta_\tau^{(n)} -
+              \hat v(x_\tau, \mathbf{w})\right] \boldsymbol\phi(x_\tau), \qquad
+              \zeta_\tau^{(n)} = \sum_{i=\tau}^{h-1} \gamma^{i-\tau} r_i
+              + \gamma^{h-\tau}\, \hat v(x_h, \mathbf{w}),\ h = \min(\tau + n, T)
 
     for :math:`\tau = 0, \dots, T-1` of each episode (:math:`r_i` is the reward of step
-    :math:`i`, S&B's :math:`R_{i+1}`); the bootstrap term is dropped when :math:`S_h` is
+    :math:`i`, S&B's :math:`R_{i+1}`); the bootstrap term is dropped when :math:`x_h` is
     terminal (:math:`h = T` and the episode terminated), kept when a time limit cut the
     episode. Updates happen in the order of Sutton & Barto's online algorithm (update
     :math:`\tau` at time :math:`\tau + n - 1`, the last :math:`n - 1` at the episode's end),
@@ -386,12 +387,12 @@ def n_step_semi_gradient_td_runs(runs, features, *, n: int, gamma: float, alpha,
 def lstd(transitions, features, *, gamma: float, weights=None, reg: float = 0.0) -> np.ndarray:
     r"""Least-squares TD: solve for the TD fixed point of the batch in one step.
 
-    .. math:: \mathbf{A} = \sum_i \rho_i\, \mathbf{x}_i (\mathbf{x}_i - \gamma
-              \mathbf{x}'_i)^\top + \epsilon \mathbf{I}, \qquad
-              \mathbf{b} = \sum_i \rho_i\, r_i \mathbf{x}_i, \qquad
+    .. math:: \mathbf{A} = \sum_i \rho_i\, \boldsymbol\phi_i (\boldsymbol\phi_i - \gamma
+              \boldsymbol\phi'_i)^\top + \epsilon \mathbf{I}, \qquad
+              \mathbf{b} = \sum_i \rho_i\, r_i \boldsymbol\phi_i, \qquad
               \mathbf{w}_{TD} = \mathbf{A}^{-1} \mathbf{b}
 
-    with :math:`\mathbf{x}'_i = 0` when :math:`s'_i` is terminal, :math:`\rho_i` the optional
+    with :math:`\boldsymbol\phi'_i = 0` when :math:`x'_i` is terminal, :math:`\rho_i` the optional
     ``weights`` and :math:`\epsilon` = ``reg``. This is where batch semi-gradient TD(0)
     converges (if it does): :math:`\mathbf{b} - \mathbf{A} \mathbf{w}` is the summed TD update.
     A singular :math:`\mathbf{A}` (features never visited) gets the least-squares minimum-norm
@@ -536,7 +537,7 @@ def project(v, features, mu) -> np.ndarray:
     the features: :math:`\Pi v = \Phi (\Phi^\top D \Phi)^{-1} \Phi^\top D v` (S,).
 
     :math:`\Pi v` is the representable value function closest to ``v`` in
-    :math:`\|u\|_\mu^2 = \sum_s \mu(s) u(s)^2`; the RL 101 deck's "projection step" of
+    :math:`\|u\|_\mu^2 = \sum_x \mu(x) u(x)^2`; the RL 101 deck's "projection step" of
     approximate Q-iteration is this projection on the sampled pairs. Sutton & Barto (2018),
     section 11.4.
     """
@@ -586,9 +587,9 @@ def off_policy_td(mdp: MDP, features, behaviour, target, *, n_steps: int, alpha:
                   rng: np.random.Generator, w0=None) -> np.ndarray:
     r"""Semi-gradient off-policy TD(0) along one trajectory of the behaviour policy.
 
-    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \delta_t \mathbf{x}_t,
-              \qquad \delta_t = r_{t+1} + \gamma \mathbf{w}^\top \mathbf{x}_{t+1}
-              - \mathbf{w}^\top \mathbf{x}_t, \qquad \rho_t = \frac{\pi(a_t|s_t)}{b(a_t|s_t)}
+    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \delta_t \boldsymbol\phi_t,
+              \qquad \delta_t = r_t + \gamma \mathbf{w}^\top \boldsymbol\phi_{t+1}
+              - \mathbf{w}^\top \boldsymbol\phi_t, \qquad \rho_t = \frac{\pi(a_t|x_t)}{b(a_t|x_t)}
 
     Function approximation + bootstrapping + off-policy data: the deadly triad. On Baird's
     counterexample (:func:`rl101.envs.approx.baird`, ``alpha = 0.01``) the weights grow
@@ -617,14 +618,14 @@ def tdc(mdp: MDP, features, behaviour, target, *, n_steps: int, alpha: float, be
         rng: np.random.Generator, w0=None) -> np.ndarray:
     r"""TDC (TD with gradient correction), a gradient-TD method: stable off-policy.
 
-    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \left(\delta_t \mathbf{x}_t
-              - \gamma \mathbf{x}_{t+1} \mathbf{x}_t^\top \mathbf{v}\right), \qquad
+    .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \left(\delta_t \boldsymbol\phi_t
+              - \gamma \boldsymbol\phi_{t+1} \boldsymbol\phi_t^\top \mathbf{v}\right), \qquad
               \mathbf{v} \leftarrow \mathbf{v} + \beta \rho_t
-              \left(\delta_t - \mathbf{v}^\top \mathbf{x}_t\right) \mathbf{x}_t
+              \left(\delta_t - \mathbf{v}^\top \boldsymbol\phi_t\right) \boldsymbol\phi_t
 
     a stochastic gradient descent on the projected Bellman error, with :math:`\mathbf{v}`
-    (second step size ``beta``) estimating :math:`\mathbb{E}[\mathbf{x}\mathbf{x}^\top]^{-1}
-    \mathbb{E}[\rho \delta \mathbf{x}]`. On Baird's counterexample (``alpha = 0.005``,
+    (second step size ``beta``) estimating :math:`\mathbb{E}[\boldsymbol\phi\boldsymbol\phi^\top]^{-1}
+    \mathbb{E}[\rho \delta \boldsymbol\phi]`. On Baird's counterexample (``alpha = 0.005``,
     ``beta = 0.05``) the weights stay bounded. Returns ``(n_steps + 1, d)`` weights.
 
     Sutton et al. (2009); Sutton & Barto (2018), section 11.7, figure 11.5.
