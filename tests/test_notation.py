@@ -169,7 +169,8 @@ def test_docstrings_have_no_retired_symbol(path):
     r":math:`\hat v(S_\tau, \mathbf{w})`",
     r":math:`\|u\|_\mu^2 = \sum_s \mu(s) u(s)^2`",
     r":math:`\hat q(s', a', \mathbf{w})`",
-    "the update\n\n    .. math:: \\mathbf{w} \\leftarrow \\mathbf{w} + \\alpha [G_t - \\hat v(S_t)]\n"
+    "the update\n\n    .. math:: \\mathbf{w} \\leftarrow \\mathbf{w}\n"
+    "              + \\alpha [G_t - \\hat v(S_t)]\n"
     "              \\nabla \\hat v(S_t, \\mathbf{w})\n",
 ])
 def test_the_docstring_patterns_catch_what_they_retire(example):
