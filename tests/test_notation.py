@@ -44,6 +44,10 @@ RETIRED = [
     (r"\bP\(x(_[0-9t])?, a\)", "the search's prior is p(x, a); P is the transition function"),
     (r"\\tau\\?,? ?\\theta \+|\(1 - \\tau\)\\?,? ?\\theta\^-", r"the Polyak rate is \xi"),
 ]
+# kept out of RETIRED, whose last four test_the_new_patterns_catch_what_they_retire reads; it has
+# a test of its own
+PER_IS = (r"\(N ?P\(i\)\)\^\{-\\beta\}|\\beta = 1", r"the importance-sampling exponent is \upsilon")
+RETIRED_ALL = [*RETIRED, PER_IS]
 
 # forms of the state and the features that docstrings (reST maths) used; not on the pages
 DOC_RETIRED = [
@@ -75,7 +79,7 @@ def _retired(text: str) -> list[str]:
     for math, line in _math_lines(text):
         if any(word in line for word in ALLOWED):
             continue
-        for pattern, instead in RETIRED:
+        for pattern, instead in RETIRED_ALL:
             if re.search(pattern, math):
                 found.append(f"{math.strip()[:60]!r}: {instead}")
     return found
@@ -116,7 +120,8 @@ def test_the_new_patterns_catch_what_they_retire(pattern, instead):
 
 def test_intro_table_names_the_deep_symbols():
     intro = (ROOT / "book" / "intro.md").read_text(encoding="utf-8")
-    for symbol in (r"\boldsymbol\phi(x)", r"\theta^-", r"\xi", r"\omega", r"\nu", r"\psi",
+    for symbol in (r"\boldsymbol\phi(x)", r"\theta^-", r"\xi", r"\omega", r"\upsilon", r"\nu",
+                   r"\psi",
                    r"\zeta_t^{(n)}", r"\zeta_t^\lambda", r"p(x, a)"):
         assert symbol in intro, f"the intro's notation table does not define {symbol}"
 
@@ -141,7 +146,7 @@ def _doc_retired(doc: str) -> list[str]:
         line = doc[doc.rfind("\n", 0, m.start()) + 1:doc.find("\n", m.start())]
         if any(word in line for word in ALLOWED) or "write" in line:
             continue  # a translation ("Sutton & Barto write x(s)")
-        for pattern, instead in RETIRED + DOC_RETIRED:
+        for pattern, instead in RETIRED_ALL + DOC_RETIRED:
             if re.search(pattern, math):
                 found.append(f"{' '.join(math.split())[:60]!r}: {instead}")
     return found
@@ -183,3 +188,9 @@ def test_the_docstring_patterns_allow_the_book_notation():
             r":math:`\hat Q_n(x'_l, a')`, :math:`\zeta_\tau^{(n)}`, :math:`\phi_i(x)`, "
             r":math:`\rho_t = \pi(a_t|x_t) / b(a_t|x_t)`, :math:`\sum_x \mu(x) u(x)^2`")
     assert not _doc_retired(book)
+
+
+def test_the_importance_sampling_pattern_catches_schaul_beta():
+    # PER's importance-sampling exponent was beta, which the table gives to the entropy weight
+    assert _retired(r"$w_i = (N P(i))^{-\beta} / \max_j w_j$")
+    assert not _retired(r"$w_i = (N P(i))^{-\upsilon} / \max_j w_j$")

@@ -620,14 +620,14 @@ def tdc(mdp: MDP, features, behaviour, target, *, n_steps: int, alpha: float, be
 
     .. math:: \mathbf{w} \leftarrow \mathbf{w} + \alpha \rho_t \left(\delta_t \boldsymbol\phi_t
               - \gamma \boldsymbol\phi_{t+1} \boldsymbol\phi_t^\top \mathbf{v}\right), \qquad
-              \mathbf{v} \leftarrow \mathbf{v} + \beta \rho_t
+              \mathbf{v} \leftarrow \mathbf{v} + \alpha_v \rho_t
               \left(\delta_t - \mathbf{v}^\top \boldsymbol\phi_t\right) \boldsymbol\phi_t
 
     a stochastic gradient descent on the projected Bellman error, with :math:`\mathbf{v}`
-    (second step size ``beta``) estimating :math:`\mathbb{E}[\boldsymbol\phi
-    \boldsymbol\phi^\top]^{-1} \mathbb{E}[\rho \delta \boldsymbol\phi]`. On Baird's
-    counterexample (``alpha = 0.005``, ``beta = 0.05``) the weights stay bounded. Returns
-    ``(n_steps + 1, d)`` weights.
+    (second step size :math:`\alpha_v`, the argument ``beta``; S&B's :math:`\beta`)
+    estimating :math:`\mathbb{E}[\boldsymbol\phi \boldsymbol\phi^\top]^{-1}
+    \mathbb{E}[\rho \delta \boldsymbol\phi]`. On Baird's counterexample (``alpha = 0.005``,
+    ``beta = 0.05``) the weights stay bounded. Returns ``(n_steps + 1, d)`` weights.
 
     Sutton et al. (2009); Sutton & Barto (2018), section 11.7, figure 11.5.
     """
