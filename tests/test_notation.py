@@ -59,7 +59,8 @@ DOC_RETIRED = [
 ]
 DOCSTRING_FILES = sorted((ROOT / "rl101" / "fa").glob("*.py")) + [ROOT / "rl101" / "pg.py"]
 
-MATH = re.compile(r"\$\$[\s\S]*?\$\$|\$[^$\n]+?\$")
+# inline maths may run over a line break (not over a blank line)
+MATH = re.compile(r"\$\$[\s\S]*?\$\$|\$(?:[^$\n]|\n(?!\s*\n))+?\$")
 ALLOWED = ("our ", "Gymnasium", "S&B", "Sutton & Barto write", "store the transitions",
            "sample them randomly", "the index of the state")
 
@@ -194,3 +195,9 @@ def test_the_importance_sampling_pattern_catches_schaul_beta():
     # PER's importance-sampling exponent was beta, which the table gives to the entropy weight
     assert _retired(r"$w_i = (N P(i))^{-\beta} / \max_j w_j$")
     assert not _retired(r"$w_i = (N P(i))^{-\upsilon} / \max_j w_j$")
+
+
+def test_inline_maths_over_a_line_break_is_checked():
+    # an inline formula that the page wraps over two lines is still maths (it used to be skipped)
+    assert _retired("the target $r + \\gamma \\max_{a'} Q(s', a';\n\\theta^-)$ of")
+    assert not _retired("a price of $5 and\n\nanother of $6")  # a blank line ends a formula
