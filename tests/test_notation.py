@@ -201,3 +201,65 @@ def test_inline_maths_over_a_line_break_is_checked():
     # an inline formula that the page wraps over two lines is still maths (it used to be skipped)
     assert _retired("the target $r + \\gamma \\max_{a'} Q(s', a';\n\\theta^-)$ of")
     assert not _retired("a price of $5 and\n\nanother of $6")  # a blank line ends a formula
+
+
+# -------------------------------------------------------------------------------------------
+# exercise signatures = the reference's
+# -------------------------------------------------------------------------------------------
+#: (notebook, the exercise's function, the reference it mirrors): the exercise's parameters
+#: are the reference's (its positional ones first, in the same order; the reference's further
+#: ones have defaults, and the exercise may take its keyword-only ones positionally). Exercises that rename on purpose are left out (chapter 9's ``log_softmax(h)``,
+#: ``grad_log_pi(theta, phi, a)``: the page's preferences h and its action a; ``select_move``
+#: and ``update_target`` keep the reference's parameters under another function name).
+SAME_SIGNATURE = [
+    ("08-dqn", "dqn_targets", "rl101.dqn.dqn_targets"),
+    ("08-dqn", "double_dqn_targets", "rl101.dqn.double_dqn_targets"),
+    ("08-dqn", "dqn_loss", "rl101.dqn.dqn_loss"),
+    ("08-dqn", "update_target", "rl101._deep.polyak_update"),
+    ("09-policy-gradients", "reinforce_loss", "rl101.pg.reinforce_loss"),
+    ("10-actor-critic", "td_errors", "rl101.ac.td_errors"),
+    ("10-actor-critic", "n_step_returns", "rl101.ac.n_step_returns"),
+    ("10-actor-critic", "gae", "rl101.ac.gae"),
+    ("10-actor-critic", "actor_critic_loss", "rl101.ac.actor_critic_loss"),
+    ("10-actor-critic", "ppo_clip_loss", "rl101.ac.ppo_clip_loss"),
+    ("11-alphazero", "puct_scores", "rl101.alphazero.puct_scores"),
+    ("11-alphazero", "select_move", "rl101.alphazero.select_action"),
+    ("11-alphazero", "backup", "rl101.alphazero.backup"),
+    ("11-alphazero", "visit_policy", "rl101.alphazero.visit_policy"),
+    ("11-alphazero", "alphazero_loss", "rl101.alphazero.alphazero_loss"),
+]
+
+
+def _exercise_params(chapter: str, name: str) -> list[str]:
+    path = ROOT / "course" / "source" / chapter / f"{chapter}.ipynb"
+    for cell in json.loads(path.read_text(encoding="utf-8"))["cells"]:
+        if cell["cell_type"] != "code":
+            continue
+        src = "".join(cell["source"])
+        if f"def {name}(" not in src:
+            continue
+        src = "\n".join("" if line.lstrip().startswith(("%", "!")) else line
+                        for line in src.splitlines())
+        for node in ast.parse(src).body:
+            if isinstance(node, ast.FunctionDef) and node.name == name:
+                return [a.arg for a in node.args.args + node.args.kwonlyargs]
+    raise AssertionError(f"{chapter}.ipynb defines no {name}()")
+
+
+@pytest.mark.parametrize("chapter, name, reference", SAME_SIGNATURE,
+                         ids=[f"{c[:2]}-{n}" for c, n, _ in SAME_SIGNATURE])
+def test_exercise_parameters_are_the_references(chapter, name, reference):
+    import importlib
+    import inspect
+
+    module, _, attr = reference.rpartition(".")
+    ref = inspect.signature(getattr(importlib.import_module(module), attr)).parameters
+    mine = _exercise_params(chapter, name)
+    names = list(ref)
+    positional = [p for p in names if ref[p].kind is inspect.Parameter.POSITIONAL_OR_KEYWORD]
+    assert mine[:len(positional)] == positional[:len(mine)], (
+        f"{chapter}: {name}{tuple(mine)} but {reference} takes {tuple(names)}")
+    missing = [p for p in mine if p not in ref]
+    assert not missing, f"{chapter}: {name}'s {missing} are not {reference}'s ({tuple(names)})"
+    rest = [p for p in names if p not in mine and ref[p].default is inspect.Parameter.empty]
+    assert not rest, f"{reference}'s parameters {rest} have no default and no exercise twin"
