@@ -121,14 +121,23 @@ def softmax(logits, axis: int = -1) -> np.ndarray:
     return np.exp(log_softmax(logits, axis=axis))
 
 
-def _check_phi(theta, phi) -> tuple[np.ndarray, np.ndarray]:
+def _check_phi(theta, phi, *, batched: bool = False) -> tuple[np.ndarray, np.ndarray]:
     theta = np.asarray(theta, dtype=float)
     phi = np.asarray(phi, dtype=float)
-    if theta.ndim != 1:
+    if not batched and theta.ndim != 1:
         raise ValueError(f"theta must be a vector (d,); got shape {theta.shape}")
-    if phi.ndim < 2 or phi.shape[-1] != theta.shape[0]:
-        raise ValueError(f"phi must have shape (..., A, d) with d = {theta.shape[0]}; "
+    if batched and theta.ndim < 1:
+        raise ValueError(f"theta must have shape (d,) or (..., d); got shape {theta.shape}")
+    if phi.ndim < 2 or phi.shape[-1] != theta.shape[-1]:
+        raise ValueError(f"phi must have shape (..., A, d) with d = {theta.shape[-1]}; "
                          f"got {phi.shape}")
+    if batched:
+        try:
+            np.broadcast_shapes(theta.shape[:-1], phi.shape[:-2])
+        except ValueError:
+            raise ValueError(f"theta's batch shape {theta.shape[:-1]} does not broadcast "
+                             f"against phi's {phi.shape[:-2]} (theta (..., d), phi "
+                             f"(..., A, d))") from None
     return theta, phi
 
 
@@ -160,14 +169,19 @@ def grad_log_softmax_linear(theta, phi, action) -> np.ndarray:
 
     the features of the action taken minus their average under the policy -- so its
     expectation under :math:`\pi` is exactly zero, which is why a baseline does not bias
-    REINFORCE. ``theta`` (d,), ``phi`` (..., A, d), ``action`` int or (...,) ints -> (..., d).
+    REINFORCE. ``theta`` (d,) or a batch (..., d) (one parameter vector per run, say),
+    broadcast against ``phi`` (..., A, d); ``action`` int or ints of the broadcast batch shape
+    (...,) -> (..., d). With ``theta`` (R, d), ``phi`` (A, d) and ``action`` (R,), row ``r``
+    is exactly ``grad_log_softmax_linear(theta[r], phi, action[r])``.
     """
-    theta, phi = _check_phi(theta, phi)
-    pi = softmax(phi @ theta)                          # (..., A)
+    theta, phi = _check_phi(theta, phi, batched=True)
+    batch = np.broadcast_shapes(theta.shape[:-1], phi.shape[:-2])
+    phi = np.broadcast_to(phi, batch + phi.shape[-2:])
+    pi = softmax(np.einsum("...ad,...d->...a", phi, theta))   # (..., A)
     mean = np.einsum("...a,...ad->...d", pi, phi)      # E_pi[phi]
     a = np.asarray(action)
-    if a.shape != phi.shape[:-2]:
-        raise ValueError(f"action must have shape {phi.shape[:-2]}; got {a.shape}")
+    if a.shape != batch:
+        raise ValueError(f"action must have shape {batch}; got {a.shape}")
     if not np.issubdtype(a.dtype, np.integer) or np.any((a < 0) | (a >= phi.shape[-2])):
         raise ValueError(f"actions must be integers in 0..{phi.shape[-2] - 1}")
     taken = np.take_along_axis(phi, a[..., None, None].astype(np.intp), axis=-2)[..., 0, :]

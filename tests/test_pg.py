@@ -70,6 +70,39 @@ def test_eligibility_vector_finite_differences_and_zero_mean():
         pg.softmax_linear(np.zeros(3), phi)
 
 
+def test_eligibility_vector_batched_theta_is_row_by_row_the_single_theta_one():
+    """theta (..., d) broadcasts against phi (..., A, d): one parameter vector per run gives
+    each run exactly its own eligibility vector (chapter 9's per-step REINFORCE, many runs)."""
+    rng = np.random.default_rng(7)
+    R, A, d = 5, 3, 2
+    theta = rng.normal(size=(R, d))
+    acts = rng.integers(A, size=R)
+    F = rng.normal(size=(A, d))                          # the same features for every run
+    got = pg.grad_log_softmax_linear(theta, F, acts)
+    assert got.shape == (R, d)
+    np.testing.assert_array_equal(
+        got, [pg.grad_log_softmax_linear(theta[r], F, acts[r]) for r in range(R)])
+    phi = rng.normal(size=(R, A, d))                     # features of its own per run
+    np.testing.assert_array_equal(
+        pg.grad_log_softmax_linear(theta, phi, acts),
+        [pg.grad_log_softmax_linear(theta[r], phi[r], acts[r]) for r in range(R)])
+    # (T, R, d) parameters against (R, A, d) features: the batch shapes broadcast
+    th3 = rng.normal(size=(4, R, d))
+    a3 = rng.integers(A, size=(4, R))
+    np.testing.assert_array_equal(
+        pg.grad_log_softmax_linear(th3, phi, a3),
+        [[pg.grad_log_softmax_linear(th3[t, r], phi[r], a3[t, r]) for r in range(R)]
+         for t in range(4)])
+    with pytest.raises(ValueError, match="does not broadcast"):
+        pg.grad_log_softmax_linear(rng.normal(size=(4, d)), phi, acts)   # 4 runs vs 5
+    with pytest.raises(ValueError, match="d = 3"):
+        pg.grad_log_softmax_linear(rng.normal(size=(R, 3)), F, acts)     # d mismatch
+    with pytest.raises(ValueError, match="action must have shape"):
+        pg.grad_log_softmax_linear(theta, F, acts[:3])
+    with pytest.raises(ValueError, match="vector"):
+        pg.softmax_linear(theta, F)                      # softmax_linear stays single-theta
+
+
 # -------------------------------------------------------------------------------------------
 # REINFORCE on one episode
 # -------------------------------------------------------------------------------------------
