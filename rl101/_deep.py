@@ -368,9 +368,14 @@ def polyak_update(target_net: nn.Module, q_net: nn.Module, tau: float) -> None:
     (Lillicrap et al., 2016), with the Polyak rate :math:`\xi` = ``tau``; ``tau = 1`` is
     :func:`hard_update`."""
     tau = _checks.check_unit(tau, "tau")
+    targets, params = list(target_net.parameters()), list(q_net.parameters())
+    if len(targets) != len(params):
+        raise ValueError(f"polyak_update: the networks have {len(targets)} and {len(params)} "
+                         f"parameter tensors")
     with torch.no_grad():
-        for t, p in zip(target_net.parameters(), q_net.parameters(), strict=True):
-            t.mul_(1.0 - tau).add_(p, alpha=tau)
+        # the same t * (1 - tau) + tau * p per tensor, in two calls for the whole network
+        torch._foreach_mul_(targets, 1.0 - tau)
+        torch._foreach_add_(targets, params, alpha=tau)
 
 
 # -------------------------------------------------------------------------------------------
@@ -429,14 +434,14 @@ def evaluate(env: gym.Env, act: Callable[[Any], int], *, n_episodes: int = 10,
     return out
 
 
-def adam(params, lr: float) -> torch.optim.Adam:
+def adam(params, lr: float, eps: float = 1e-8) -> torch.optim.Adam:
     """Adam; its fused CPU kernel where this torch has one (the same update, about 20 % less
     time per gradient step on the small networks of the course)."""
     params = list(params)
     try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
+        return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
     except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr)
+        return torch.optim.Adam(params, lr=lr, eps=eps)
 
 
 # -------------------------------------------------------------------------------------------
@@ -504,7 +509,7 @@ class Trained(NamedTuple):
     ``networks``: dict name -> ``nn.Module``, each also an attribute of its name; the first
     acts: ``q_net``, ``target_net`` (:func:`~rl101.dqn.dqn`), ``policy_net``, ``value_net``
     (:func:`~rl101.pg.reinforce`; ``None`` without a learned baseline), ``actor``, ``critic``
-    (:mod:`rl101.ac`; for SAC the critic is a ``ModuleList`` of the two Q-networks), ``net``
+    (:mod:`rl101.ac`; for SAC the critic is the two Q-networks, a :class:`rl101.ac.TwinQ`), ``net``
     (AlphaZero); ``history``: structured
     ndarray, one row per episode with fields ``return``, ``length``, ``terminated``, ``step``
     (:data:`HISTORY_DTYPE`), or per iteration for AlphaZero

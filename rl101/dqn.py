@@ -296,11 +296,11 @@ def dqn(
     gamma: float = 0.99,
     hidden: int | tuple[int, int] = 256,
     lr: float | Schedule = 2.3e-3,
-    batch_size: int = 64,
+    batch_size: int = 128,
     buffer_size: int = 100_000,
     learning_starts: int = 1000,
     train_freq: int = 256,
-    gradient_steps: int = 128,
+    gradient_steps: int = 64,
     target_update: int = 10,
     tau: float = 1.0,
     epsilon: float | Schedule | None = None,
@@ -342,12 +342,14 @@ def dqn(
     Stable-Baselines3's DQN solves it in 50,000 steps): 256 x 256 units, Adam at
     :math:`2.3 \times 10^{-3}`, 128 gradient steps every 256 environment steps,
     :math:`\theta^- \leftarrow \theta` every 10 steps, :math:`\epsilon` from 1 to 0.04 over
-    the first 16 % of the run; with two changes so that the **final** network holds its
-    policy, not only some network along the way (issue 18; ``python -m rl101.bench.dqn
-    --ablation`` measures each): Double DQN targets (``double=True``; van Hasselt et al.,
-    2016) and a learning rate that decays linearly to 0 over the run (``final_lr=0``, the
-    zoo's ``lin_`` schedules). ``double=False, final_lr=None`` is the zoo's recipe as it is
-    (:data:`rl101.bench.dqn.ZOO_RL101`).
+    the first 16 % of the run; with three changes so that the **final** network holds its
+    policy, not only some network along the way (issue 18; ``python -m rl101.bench.dqn``
+    measures them on 10 seeds): Double DQN targets (``double=True``; van Hasselt et al.,
+    2016), a learning rate that decays linearly to 0 over the run (``final_lr=0``, the zoo's
+    ``lin_`` schedules), and minibatches of 128 with 64 gradient steps per training phase
+    instead of 64 and 128 (the same number of sampled transitions, half as many and less
+    noisy steps). ``double=False, final_lr=None, batch_size=64, gradient_steps=128`` is the
+    zoo's recipe as it is (:data:`rl101.bench.dqn.ZOO_RL101`).
 
     Parameters
     ----------
@@ -376,14 +378,14 @@ def dqn(
         from ``lr`` to ``final_lr`` (>= 0) over the ``n_steps`` steps (SB3's and the zoo's
         ``lin_`` schedules). Default 0 (the decay to zero); None: a constant ``lr``.
     batch_size : int
-        Minibatch size :math:`B`.
+        Minibatch size :math:`B` (default 128; the zoo's: 64).
     buffer_size : int
         Replay capacity :math:`N` (FIFO).
     learning_starts : int
         Environment steps of experience collected before the first gradient step.
     train_freq, gradient_steps : int
-        ``gradient_steps`` gradient steps every ``train_freq`` environment steps
-        (CleanRL: 1 every 10; the zoo: 128 every 256).
+        ``gradient_steps`` gradient steps every ``train_freq`` environment steps (default 64
+        every 256; CleanRL: 1 every 10; the zoo: 128 every 256).
     target_update : int
         The target network is updated every ``target_update`` environment steps (the decks'
         C).

@@ -305,3 +305,33 @@ def test_sac_runs_on_pendulum_and_adapts_alpha():
     assert alpha[0] == 1.0 and alpha[-1] < 1.0            # the temperature moves
     a = t1.act(np.zeros(3, dtype=np.float32))
     assert a.shape == (1,) and -2.0 <= a[0] <= 2.0
+
+
+def test_twin_q_is_two_mlps_drawn_from_the_same_generator():
+    # SAC's critics: one module evaluating both by batched products, initialised as two
+    # separate MLPs would be (same generator, one after the other); values and gradients agree
+    from rl101._deep import MLP
+
+    twin = ac.TwinQ(5, 16, generator=torch.Generator().manual_seed(3))
+    g = torch.Generator().manual_seed(3)
+    mlps = [MLP(5, 1, 16, activation="relu", orthogonal=False, generator=g) for _ in range(2)]
+    x = torch.randn(7, 5, generator=torch.Generator().manual_seed(0), requires_grad=True)
+    q = twin(x)
+    assert q.shape == (2, 7) and len(twin) == 2
+    ref = torch.stack([m(x)[:, 0] for m in mlps])
+    torch.testing.assert_close(q, ref, atol=1e-6, rtol=1e-6)
+    for critic, m in zip(twin, mlps, strict=True):        # one critic at a time, (B, 1)
+        torch.testing.assert_close(critic(x), m(x), atol=1e-6, rtol=1e-6)
+    # the gradient of a loss on both critics: the same for the input and the weights
+    gx = torch.autograd.grad((q[0] - 2 * q[1]).pow(2).sum(), x, retain_graph=True)[0]
+    gx_ref = torch.autograd.grad((ref[0] - 2 * ref[1]).pow(2).sum(), x,
+                                 retain_graph=True)[0]
+    torch.testing.assert_close(gx, gx_ref, atol=1e-5, rtol=1e-5)
+    (q[0] - 2 * q[1]).pow(2).sum().backward()
+    (ref[0] - 2 * ref[1]).pow(2).sum().backward()
+    first = [m.net[0] for m in mlps]
+    torch.testing.assert_close(twin.weight[0].grad,
+                               torch.stack([lin.weight.grad.T for lin in first]),
+                               atol=1e-5, rtol=1e-5)
+    assert sum(p.numel() for p in twin.parameters()) == sum(
+        p.numel() for m in mlps for p in m.parameters())

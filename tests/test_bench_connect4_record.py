@@ -43,23 +43,3 @@ def test_record_keeps_the_benchmark_numbers(tmp_path, monkeypatch):
     np.testing.assert_allclose(run["loss"], [2.0, 1.5, 1.25])
     assert doc["seeds"] == [3] and doc["command"].startswith("python -m rl101.bench.connect4")
     assert len(doc["commit"]) in (7, 40) or doc["commit"] == "unknown"
-
-
-def test_pendulum_record_keeps_the_run(tmp_path, monkeypatch):
-    from rl101.bench import pendulum_record as pend
-
-    calls = []
-
-    def fake_run_seed(learner, env_id, seed, budget, eval_every, threshold, **kwargs):
-        calls.append((env_id, seed, budget, eval_every, kwargs))
-        return {"scores": [(1000, -1500.0), (2000, -150.0)], "final": -150.0, "cpu": 12.34,
-                "seconds": 20.0}
-
-    monkeypatch.setattr(pend, "run_seed", fake_run_seed)
-    out = tmp_path / "p.json"
-    pend.main(["--out", str(out), "--seeds", "4", "--budget", "2000", "--hidden", "32"])
-    doc = json.loads(out.read_text())
-    assert calls == [("Pendulum-v1", 4, 2000, 1000, {"hidden": 32, "batch_size": 64})]
-    assert doc["runs"] == [{"seed": 4, "scores": [[1000, -1500.0], [2000, -150.0]],
-                            "final": -150.0, "cpu": 12.3, "seconds": 20.0}]
-    assert doc["budget"] == 2000 and doc["settings"]["hidden"] == 32

@@ -67,6 +67,7 @@ from rl101.ac.onpolicy import (  # noqa: F401
 )
 from rl101.ac.sac import (  # noqa: F401
     SquashedGaussianActor,
+    TwinQ,
     sac,
 )
 
@@ -75,6 +76,7 @@ __all__ = [
     "MLP",
     "SquashedGaussianActor",
     "Trained",
+    "TwinQ",
     "a2c",
     "actor_critic_loss",
     "evaluate",

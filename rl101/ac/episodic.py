@@ -15,6 +15,7 @@ from rl101._deep import (
     HISTORY_DTYPE,
     MLP,
     Trained,
+    adam,
     check_env,
     observation_encoder,
     sample_categorical,
@@ -60,8 +61,11 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
         g = torch_generator(rng)
         actor = MLP(obs_dim, n_actions, hidden, out_gain=0.01, generator=g)
         critic = MLP(obs_dim, 1, hidden, generator=g)
-        opt_a = torch.optim.Adam(actor.parameters(), lr=lr_actor)
-        opt_c = torch.optim.Adam(critic.parameters(), lr=lr_critic)
+        if bootstrap:   # one Adam, two step sizes (below: one backward pass per step)
+            opt = adam([{"params": list(critic.parameters()), "lr": lr_critic},
+                        {"params": list(actor.parameters()), "lr": lr_actor}], lr_actor)
+        else:
+            opt_a, opt_c = adam(actor.parameters(), lr_actor), adam(critic.parameters(), lr_critic)
         history, losses, batch = [], [], []
         start, step = time.perf_counter(), 0
         obs, _ = env.reset(seed=int(rng.integers(2**31)))
@@ -70,8 +74,14 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
             x, I_t, ret, term, trunc, length = encode(obs), 1.0, 0.0, False, False, 0
             for _ in range(max_steps):
                 xt = torch.from_numpy(x)
-                with torch.no_grad():
-                    a = int(sample_categorical(actor(xt[None]), rng)[0])
+                if bootstrap:
+                    # one forward pass of the actor gives the action and, after the step,
+                    # the log pi(a | x) of the update (the actor has not changed in between)
+                    logits = actor(xt[None])
+                    a = int(sample_categorical(logits, rng)[0])
+                else:
+                    with torch.no_grad():
+                        a = int(sample_categorical(actor(xt[None]), rng)[0])
                 obs, r, term, trunc, _ = env.step(a)
                 x2 = encode(obs)
                 step += 1
@@ -84,14 +94,15 @@ def _episode_learner(bootstrap, who, env, *, n_episodes, rng, gamma, lr_actor, l
                     with torch.no_grad():
                         v2 = 0.0 if term else float(critic(torch.from_numpy(x2)[None])[0, 0])
                     delta = float(r) + gamma * v2 - v
-                    opt_c.zero_grad()
-                    (0.5 * delta.pow(2)).backward()   # semi-gradient: v2 is a constant
-                    opt_c.step()
-                    logp, _ = _categorical(actor(xt[None]), torch.tensor([a]))
+                    logp, _ = _categorical(logits, torch.tensor([a]))
                     scale = (I_t if discount_actor else 1.0) * float(delta.detach())
-                    opt_a.zero_grad()
-                    (-scale * logp[0]).backward()
-                    opt_a.step()
+                    # both steps from one backward pass: the critic's loss 0.5 delta^2 depends
+                    # on w only (semi-gradient: v2 is a constant) and the actor's on theta
+                    # only (delta enters it as a number), so the sum's gradient is the two
+                    # gradients, and one Adam with two step sizes makes the two steps
+                    opt.zero_grad()
+                    (0.5 * delta.pow(2) - scale * logp[0]).backward()
+                    opt.step()
                     losses.append(float(delta.detach()) ** 2)
                     I_t *= gamma
                 else:

@@ -20,6 +20,7 @@ from rl101._deep import (
     MLP,
     ReplayBuffer,
     Trained,
+    adam,
     check_non_negative_int,
     observation_encoder,
     polyak_update,
@@ -73,6 +74,62 @@ class SquashedGaussianActor(nn.Module):
         return self.center + self.scale * torch.tanh(mu)
 
 
+class TwinQ(nn.Module):
+    r"""SAC's two critics :math:`Q_{w_1}, Q_{w_2}` in one module: two :class:`MLP`\ s (ReLU,
+    two hidden layers) drawn from ``generator`` one after the other, exactly as two separate
+    networks would be, their weights then stacked so that one batched matrix product per layer
+    evaluates both (half the operations of two networks: about 0.65 ms instead of 1.7 ms for a
+    forward and backward pass of two 64 x 64 critics on a batch of 64, one CPU thread).
+
+    ``twin(xa)``: (B, in_dim) -> (2, B), row i is :math:`Q_{w_{i+1}}`; iterating gives the two
+    critics one at a time, each a callable (B, in_dim) -> (B, 1) like an :class:`MLP`.
+    """
+
+    def __init__(self, in_dim: int, hidden: int | tuple[int, int] = 256, *,
+                 generator: torch.Generator | None = None) -> None:
+        super().__init__()
+        nets = [MLP(in_dim, 1, hidden, activation="relu", orthogonal=False, generator=generator)
+                for _ in range(2)]
+        layers = [[m for m in n.net if isinstance(m, nn.Linear)] for n in nets]
+        # layer k: weight (2, fan_in, fan_out) (nn.Linear's transposed), bias (2, 1, fan_out)
+        self.weight = nn.ParameterList(
+            nn.Parameter(torch.stack([net[k].weight.detach().T for net in layers]).contiguous())
+            for k in range(3))
+        self.bias = nn.ParameterList(
+            nn.Parameter(torch.stack([net[k].bias.detach() for net in layers])[:, None, :]
+                         .contiguous()) for k in range(3))
+
+    def forward(self, xa: torch.Tensor) -> torch.Tensor:
+        """(B, in_dim) -> (2, B)."""
+        h = xa.expand(2, *xa.shape)
+        for k, (w, b) in enumerate(zip(self.weight, self.bias, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            if k < 2:
+                h = torch.relu(h)
+        return h[..., 0]
+
+    def __len__(self) -> int:
+        return 2
+
+    def __iter__(self):
+        return iter((_Critic(self, 0), _Critic(self, 1)))
+
+
+class _Critic:
+    """One of a :class:`TwinQ`'s critics: (B, in_dim) -> (B, 1)."""
+
+    def __init__(self, twin: TwinQ, i: int) -> None:
+        self.twin, self.i = twin, i
+
+    def __call__(self, xa: torch.Tensor) -> torch.Tensor:
+        h = xa
+        for k, (w, b) in enumerate(zip(self.twin.weight, self.twin.bias, strict=True)):
+            h = torch.addmm(b[self.i], h, w[self.i])
+            if k < 2:
+                h = torch.relu(h)
+        return h
+
+
 # -------------------------------------------------------------------------------------------
 # SAC: continuous actions, off-policy
 # -------------------------------------------------------------------------------------------
@@ -120,7 +177,7 @@ def sac(
     256 x 256, batch 256, :math:`\xi` = ``tau`` = 0.005, automatic :math:`\beta`).
 
     Returns :class:`Trained` (``actor`` a :class:`SquashedGaussianActor`, ``critic`` the two
-    Q-networks; ``info["alpha"]`` the temperature after each update).
+    Q-networks as a :class:`TwinQ`; ``info["alpha"]`` the temperature after each update).
     """
     rng = _checks.check_rng(rng, "sac")
     _check_env(env, "sac", discrete=False)
@@ -150,22 +207,22 @@ def sac(
     with torch_threads(threads):
         g = torch_generator(rng)
         actor = SquashedGaussianActor(obs_dim, act_dim, low, high, hidden, generator=g)
-        critics = nn.ModuleList([MLP(obs_dim + act_dim, 1, hidden, activation="relu",
-                                     orthogonal=False, generator=g) for _ in range(2)])
+        critics = TwinQ(obs_dim + act_dim, hidden, generator=g)
         targets = copy.deepcopy(critics)
         for p in targets.parameters():
             p.requires_grad_(False)
-        opt_a = torch.optim.Adam(actor.parameters(), lr=lr)
-        opt_q = torch.optim.Adam(critics.parameters(), lr=lr)
+        opt_a = adam(actor.parameters(), lr)
+        critic_params = list(critics.parameters())
+        opt_q = adam(critic_params, lr)
         log_alpha = torch.zeros(1, requires_grad=True)
-        opt_alpha = torch.optim.Adam([log_alpha], lr=lr)
+        opt_alpha = adam([log_alpha], lr)
         memory = ReplayBuffer(buffer_size, obs_dim, act_dim=act_dim)
         history, losses, evaluations, alphas = [], [], [], []
         start = time.perf_counter()
 
         def Q(nets, x, a):
-            xa = torch.cat([x, a], dim=-1)
-            return nets[0](xa)[:, 0], nets[1](xa)[:, 0]
+            q = nets(torch.cat([x, a], dim=-1))
+            return q[0], q[1]
 
         def snapshot(step):
             info = {"steps": step, "updates": len(losses), "evaluations": evaluations,
@@ -215,12 +272,14 @@ def sac(
                     # the critics pass the gradient through but get none: frozen meanwhile,
                     # which skips their weight gradients, a third of this backward pass)
                     a_new, logp = actor.sample(X, torch.randn(X.shape[0], act_dim, generator=g))
-                    critics.requires_grad_(False)
+                    for p in critic_params:
+                        p.requires_grad_(False)
                     q1p, q2p = Q(critics, X, a_new)
                     loss_a = (alpha_v * logp - torch.min(q1p, q2p)).mean()
                     opt_a.zero_grad()
                     loss_a.backward()
-                    critics.requires_grad_(True)
+                    for p in critic_params:
+                        p.requires_grad_(True)
                     opt_a.step()
                     # -- temperature: push the entropy towards the target
                     if alpha is None:

@@ -43,8 +43,8 @@ import numpy as np
 from rl101 import dp, dqn
 from rl101.mdp import from_gymnasium
 
-__all__ = ["RECIPES", "ZOO", "collect", "frozenlake", "main", "run_rl101", "run_sb3",
-           "summarise"]
+__all__ = ["DOUBLE_LR_DECAY", "RECIPES", "RENAMED", "ZOO", "collect", "frozenlake", "main",
+           "rename_old", "run_rl101", "run_sb3", "summarise"]
 
 #: RL Baselines3 Zoo, hyperparams/dqn.yml, CartPole-v1
 ZOO = dict(learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000,
@@ -59,22 +59,46 @@ ZOO_RL101 = dict(double=False, gamma=0.99, hidden=256, lr=2.3e-3, final_lr=None,
                  target_update=10, tau=1.0, exploration_fraction=0.16, final_epsilon=0.04,
                  loss="huber", max_grad_norm=10.0)
 
-#: The ablation: the zoo recipe, each change alone, and dqn()'s defaults (``"default"``,
-#: no overrides). Polyak: tau = 0.02 every 10 steps, so that between two training phases (256
-#: steps) the target moves 40 % of the way to the online network instead of all of it.
+#: The old defaults (Double DQN and the decaying rate on the zoo's recipe; dqn()'s defaults
+#: from the first to the third session of 24 December), written out.
+DOUBLE_LR_DECAY = dict(ZOO_RL101, double=True, final_lr=0.0)
+
+#: The ablation: the zoo recipe, each change alone, the old defaults with one more change
+#: each (the candidates of issue 18 for a final policy that holds), and dqn()'s defaults
+#: (``"default"``, no overrides: the old defaults + batch-128). Polyak: tau = 0.02 every 10
+#: steps, so that between two training phases (256 steps) the target moves 40 % of the way to
+#: the online network instead of all of it. batch-256 / batch-128: 4x / 2x the batch and 1/4 /
+#: 1/2 of the gradient steps, the same number of sampled transitions per training phase.
 RECIPES = {
     "zoo": ZOO_RL101,
     "double": dict(ZOO_RL101, double=True),
     "polyak": dict(ZOO_RL101, tau=0.02),
     "lr-decay": dict(ZOO_RL101, final_lr=0.0),
     "batch-256": dict(ZOO_RL101, batch_size=256, gradient_steps=32),
+    "double+lr-decay": DOUBLE_LR_DECAY,
+    # first round of candidates (the third session): gentler updates, slower targets, both
+    "double+lr-decay+batch-256": dict(DOUBLE_LR_DECAY, batch_size=256, gradient_steps=32),
+    "double+lr-decay+polyak": dict(DOUBLE_LR_DECAY, tau=0.02),
+    "double+lr-decay+batch-256+polyak": dict(DOUBLE_LR_DECAY, batch_size=256, gradient_steps=32,
+                                             tau=0.02),
+    # second round (the fourth session), after batch-256 learned too late on 2 seeds and the
+    # Polyak targets slowed learning further: halfway to batch-256, or the same schedule from
+    # a smaller starting rate (smaller steps where the runs oscillate)
+    "double+lr-decay+batch-128": dict(DOUBLE_LR_DECAY, batch_size=128, gradient_steps=64),
+    "double+lr-decay+lr-1e-3": dict(DOUBLE_LR_DECAY, lr=1e-3),
     "default": {},
-    # candidates for a recipe that holds its final policy (issue 18), each dqn()'s defaults
-    # with one more change from the literature: gentler updates (4x the batch, 1/4 of the
-    # gradient steps: the same samples per training phase), slower targets, or both
-    "default+batch-256": dict(batch_size=256, gradient_steps=32),
-    "default+polyak": dict(tau=0.02),
-    "default+batch-256+polyak": dict(batch_size=256, gradient_steps=32, tau=0.02),
+}
+
+#: Recipe names of records made before dqn()'s defaults became double+lr-decay+batch-128
+#: (24 December, fourth session): ``--collect ... --rename-old`` files them under today's
+#: names (each renamed record keeps its old name in ``recipe_as_run``; same settings).
+RENAMED = {
+    "default": "double+lr-decay",
+    "default+batch-256": "double+lr-decay+batch-256",
+    "default+polyak": "double+lr-decay+polyak",
+    "default+batch-256+polyak": "double+lr-decay+batch-256+polyak",
+    "default+lr-1e-3": "double+lr-decay+lr-1e-3",
+    "default+batch-128": "default",
 }
 THRESHOLD = 475.0
 
@@ -237,6 +261,19 @@ def _k(step) -> str:
     return "-" if step is None else f"{step / 1000:g}k"
 
 
+def rename_old(record: dict) -> dict:
+    """A record made before dqn()'s defaults changed, under today's recipe name
+    (:data:`RENAMED`; the settings it ran with are the same, its old name is kept in
+    ``recipe_as_run``, its command as it was run). Records already renamed, SB3's and those
+    of recipes that kept their names are returned unchanged."""
+    if record.get("learner") != "rl101" or "recipe_as_run" in record:
+        return record
+    old = record.get("recipe", "default")
+    if old not in RENAMED:
+        return record
+    return dict(record, recipe=RENAMED[old], recipe_as_run=old)
+
+
 def summarise(runs: list[dict]) -> dict:
     """The table's numbers for one learner/recipe: ``runs`` are records of one budget."""
     first = [r["first_reach"] for r in runs]
@@ -367,6 +404,9 @@ def main(argv=None) -> None:
                                        "as one JSON document with its metadata")
     parser.add_argument("--collect", nargs="+", metavar="FILE",
                         help="read these --out / --json files instead of running")
+    parser.add_argument("--rename-old", action="store_true",
+                        help="with --collect: the records were made before the defaults "
+                             "changed; file them under today's recipe names (RENAMED)")
     parser.add_argument("--report", help="print the tables of a file written by --out or "
                                          "--json, and stop")
     args = parser.parse_args(argv)
@@ -378,6 +418,8 @@ def main(argv=None) -> None:
         return
     if args.collect:
         records = [r for path in args.collect for r in _records(path)]
+        if args.rename_old:
+            records = [rename_old(r) for r in records]
         if args.json:
             doc = collect(records, command)
             doc["commands"] = sorted({r["command"] for r in records if "command" in r})

@@ -14,7 +14,7 @@ D = "tests/test_deep_layer.py"
 BUGS = [
  ("rl101/dqn.py", "value, delta = dqn_loss(q_net, target_net, batch, gamma, double=double,", "value, delta = dqn_loss(q_net, target_net, batch, gamma, double=False,", T, "double_dqn_estimates", "bug_dqn_double_ignored"),
  ("rl101/dqn.py", "weight=batch.weight if prioritized else None,", "weight=None,", T, "importance_weights_remove_the_bias", "bug_dqn_per_weights_dropped"),
- ("rl101/ac/episodic.py", "(-scale * logp[0]).backward()", "(scale * logp[0]).backward()", T, "one_step_actor_critic_moves_toward", "bug_one_step_ac_actor_sign"),
+ ("rl101/ac/episodic.py", "(0.5 * delta.pow(2) - scale * logp[0]).backward()", "(0.5 * delta.pow(2) + scale * logp[0]).backward()", T, "one_step_actor_critic_moves_toward", "bug_one_step_ac_actor_sign"),
  ("rl101/ac/onpolicy.py", "pg = -(adv_mb.detach() * logp).mean()", "pg = (adv_mb.detach() * logp).mean()", T, "on_policy_actors_move_toward and a2c", "bug_a2c_actor_sign"),
  ("rl101/ac/sac.py", "loss_a = (alpha_v * logp - torch.min(q1p, q2p)).mean()", "loss_a = (alpha_v * logp + torch.min(q1p, q2p)).mean()", T, "sac_actor_increases_q", "bug_sac_actor_minimises_q"),
  ("rl101/ac/episodic.py", "y = R + gamma * (1.0 - D) * critic(X2)[:, 0]", "y = R + gamma * critic(X2)[:, 0]", T, "critic_does_not_bootstrap_through_a_terminal_state and reinforce_with_critic", "bug_reinforce_with_critic_bootstraps_terminals"),
@@ -40,7 +40,7 @@ M = BUGS + [
  ("rl101/ac/sac.py", '_checks.check_positive(lr, "lr", "sac")', '_checks.check_positive(lr, "sac")', T, "sac_names", "sac_65"),
  ("rl101/ac/sac.py", 'target_entropy = _checks.check_number(target_entropy, "target_entropy", "sac")', 'target_entropy = _checks.check_number(target_entropy, "sac")', T, "sac_names", "sac_118"),
  ("rl101/ac/sac.py", "actor = SquashedGaussianActor(obs_dim, act_dim, low, high, hidden, generator=g)", "actor = SquashedGaussianActor(obs_dim, act_dim, low, high, hidden, )", T, "sac_records", "sac_165"),
- ("rl101/ac/sac.py", "opt_alpha = torch.optim.Adam([log_alpha], lr=lr)", "opt_alpha = None", T, "sac_learns_its_temperature", "sac_209"),
+ ("rl101/ac/sac.py", "opt_alpha = adam([log_alpha], lr)", "opt_alpha = None", T, "sac_learns_its_temperature", "sac_209"),
  ("rl101/ac/sac.py", "            ep_ret += float(r)", "            ep_ret = float(r)", T, "sac_records", "sac_331"),
  ("rl101/ac/sac.py", "        return snapshot(step + 1)", "        return snapshot(None)", T, "sac_records", "sac_487"),
  ("rl101/ac/onpolicy.py", 'N = _checks.check_positive_int(n_envs, "n_envs", who)', 'N = _checks.check_positive_int(n_envs, "XXn_envsXX", who)', T, "on_policy_names", "on_policy_27"),
