@@ -69,3 +69,36 @@ def test_prioritized_without_replay_is_refused():
     with pytest.raises(ValueError, match="prioritized replay needs the replay memory"):
         ab.train(gym.make("CartPole-v1"), n_steps=10, rng=np.random.default_rng(0),
                  replay=False, prioritized=True)
+
+
+def test_the_recipes_name_what_dqn_does_by_default():
+    # "default" (no overrides) is the old defaults + batches of 128, written out as
+    # double+lr-decay+batch-128, and the old defaults are the zoo's recipe + Double DQN + the
+    # decaying rate: every argument the recipes set has that value as dqn()'s default
+    import inspect
+
+    from rl101.bench import dqn as bench
+
+    defaults = {k: p.default for k, p in inspect.signature(dqn.dqn).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    assert bench.RECIPES["default"] == {}
+    written_out = bench.RECIPES["double+lr-decay+batch-128"]
+    assert {k: defaults[k] for k in written_out} == written_out
+    assert bench.DOUBLE_LR_DECAY == dict(bench.ZOO_RL101, double=True, final_lr=0.0)
+    assert {k: v for k, v in bench.DOUBLE_LR_DECAY.items() if defaults[k] != v} == {
+        "batch_size": 64, "gradient_steps": 128}
+
+
+def test_old_records_are_renamed_once_and_keep_their_old_name():
+    from rl101.bench import dqn as bench
+
+    old = {"learner": "rl101", "recipe": "default", "seed": 3, "final": 418.4}
+    new = bench.rename_old(old)
+    assert new["recipe"] == "double+lr-decay" and new["recipe_as_run"] == "default"
+    assert old["recipe"] == "default"                      # the input is not changed
+    assert bench.rename_old(new) == new                    # already renamed: unchanged
+    cand = bench.rename_old({"learner": "rl101", "recipe": "default+batch-128", "seed": 0})
+    assert cand["recipe"] == "default"                     # the new defaults' settings
+    for same in ({"learner": "SB3", "seed": 0}, {"learner": "rl101", "recipe": "zoo"}):
+        assert bench.rename_old(same) == same
+    assert set(bench.RENAMED.values()) <= set(bench.RECIPES)

@@ -404,6 +404,10 @@ def main(argv=None) -> None:
                                        "as one JSON document with its metadata")
     parser.add_argument("--collect", nargs="+", metavar="FILE",
                         help="read these --out / --json files instead of running")
+    parser.add_argument("--paired", metavar="FILE",
+                        help="with --collect --json: runs of SB3 and rl101 made side by side "
+                             "(same seed, same time, one process each), kept apart under "
+                             "'paired' for the CPU comparison (not in the summaries)")
     parser.add_argument("--rename-old", action="store_true",
                         help="with --collect: the records were made before the defaults "
                              "changed; file them under today's recipe names (RENAMED)")
@@ -423,6 +427,9 @@ def main(argv=None) -> None:
         if args.json:
             doc = collect(records, command)
             doc["commands"] = sorted({r["command"] for r in records if "command" in r})
+            if args.paired:
+                doc["paired"] = [{k: v for k, v in r.items() if k != "curve"}
+                                 for r in _records(args.paired)]
             with open(args.json, "w") as f:
                 json.dump(doc, f, indent=1)
         print(table(records))

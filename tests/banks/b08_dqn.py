@@ -363,6 +363,6 @@ def train_dqn(env, n_steps, gamma, rng):
     return rl101.dqn.dqn(env, n_steps=n_steps, rng=rng, gamma=gamma, hidden=64, lr=3e-3,
                          learning_starts=200, train_freq=1, gradient_steps=1,
                          target_update=50, exploration_fraction=0.6, final_epsilon=0.1,
-                         buffer_size=5000).q_net
+                         buffer_size=5000, batch_size=64).q_net
 ''',
 }
