@@ -701,3 +701,93 @@ def test_bench_mountaincar_discretise_and_summary():
     assert r["episodes"] == 3 and 0 <= r["greedy_successes"] <= 10
     text = table([dict(r, learner="tabular Q", seed=0, budget=500)])
     assert "tabular Q" in text and "500 environment steps" in text
+
+
+# -- dqn()'s defaults are the documented recipe (a default changed in the signature alone, as a
+# mutation tester does, changes the run: the signature's defaults are not read by any other test)
+#: the documented defaults (the docstring, chapter 8, rl101.bench.dqn: the zoo's recipe with
+#: Double DQN, a learning rate decaying to 0, and batches of 128 with 64 gradient steps)
+DOCUMENTED_DEFAULTS = dict(
+    double=True, gamma=0.99, hidden=256, lr=2.3e-3, final_lr=0.0, batch_size=128,
+    buffer_size=100_000, learning_starts=1000, train_freq=256, gradient_steps=64,
+    target_update=10, tau=1.0, epsilon=None, exploration_fraction=0.16, final_epsilon=0.04,
+    loss="huber", max_grad_norm=10.0, prioritized=False, priority_alpha=0.6,
+    priority_beta=0.4, threads=1, progress=False, callback=None, callback_every=1000,
+    keep_best=False, replay=True, target_network=True, q_network=None)
+
+
+def test_dqn_defaults_are_the_documented_recipe():
+    import inspect
+
+    params = inspect.signature(dqn.dqn).parameters
+    assert {k: p.default for k, p in params.items()
+            if p.default is not inspect.Parameter.empty} == DOCUMENTED_DEFAULTS
+    # and the run: 1,300 CartPole steps (two training phases, at steps 1,024 and 1,280) with
+    # nothing passed and with every default passed, weight for weight
+    def run(**kw):
+        t = dqn.dqn(gym.make("CartPole-v1"), n_steps=1300, rng=np.random.default_rng(11), **kw)
+        return t
+
+    a, b = run(), run(**DOCUMENTED_DEFAULTS)
+    assert len(a.losses) == 2 * 64
+    np.testing.assert_array_equal(a.losses, b.losses)
+    np.testing.assert_array_equal(a.history["return"], b.history["return"])
+    for p, q in zip(a.q_net.parameters(), b.q_net.parameters(), strict=True):
+        assert torch.equal(p, q)
+    # the defaults matter in that run: Double DQN off, or the zoo's batches, change it
+    for change in (dict(double=False), dict(batch_size=64, gradient_steps=128)):
+        c = run(**dict(DOCUMENTED_DEFAULTS, **change))
+        assert not np.array_equal(a.losses[:len(c.losses)], c.losses[:len(a.losses)]), change
+
+
+def test_dqn_runs_with_the_default_thread_count_of_one():
+    seen = []
+    dqn.dqn(_Constant(False), n_steps=20, rng=np.random.default_rng(0), **_FAST,
+            callback=lambda step, t: seen.append(torch.get_num_threads()), callback_every=10)
+    assert seen == [1, 1]
+
+
+@pytest.mark.parametrize("bad, error, name", [
+    (dict(exploration_fraction=2.0), ValueError, r"\bexploration_fraction\b"),
+    (dict(epsilon=2.0), ValueError, r"\bepsilon\b"),
+    (dict(callback=3), TypeError, r"\bcallback\b"),
+    (dict(batch_size=0), ValueError, r"\bbatch_size\b"),
+    (dict(buffer_size=0), ValueError, r"\bbuffer_size\b"),
+    (dict(learning_starts=-1), ValueError, r"\blearning_starts\b"),
+    (dict(lr=-1.0, final_lr=None), ValueError, r"\blr\b"),
+])
+def test_dqn_errors_name_the_argument(bad, error, name):
+    with pytest.raises(error, match=name):
+        dqn.dqn(_Constant(False), n_steps=5, rng=np.random.default_rng(0), **bad)
+
+
+def test_dqn_records_episodes_time_and_a_frozen_target():
+    # _Constant(True): every episode is 5 steps of reward 1, then terminated
+    t0 = __import__("time").perf_counter()
+    t = dqn.dqn(_Constant(True), n_steps=23, rng=np.random.default_rng(0), **_FAST)
+    wall = __import__("time").perf_counter() - t0
+    h = t.history
+    assert h.dtype.names == ("return", "length", "terminated", "step")
+    assert_array_equal(h["length"], [5, 5, 5, 5])
+    assert_array_equal(h["return"], [5.0] * 4)
+    assert_array_equal(h["step"], [5, 10, 15, 20]) and h["terminated"].all()
+    assert 0.0 <= t.info["seconds"] <= wall
+    assert t.info["steps"] == 23
+    # the target network is computed, never trained: no gradient is kept for it
+    assert not any(p.requires_grad for p in t.target_net.parameters())
+    assert all(p.requires_grad for p in t.q_net.parameters())
+
+
+def test_prioritized_replay_reads_its_exponent_at_the_step():
+    from rl101 import schedules
+
+    steps = []
+
+    def beta(step):
+        steps.append(step)
+        return 0.4 + 0.6 * min(1.0, step / 100)
+
+    dqn.dqn(_Constant(False), n_steps=80, rng=np.random.default_rng(0), prioritized=True,
+            priority_beta=schedules.FunctionSchedule(beta, per="step"), **_FAST)
+    # one read per gradient step, at the environment step of that gradient step
+    assert steps == list(range(_FAST["learning_starts"] - 1, 80)), steps[:5]

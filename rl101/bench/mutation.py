@@ -7,6 +7,8 @@ tests of dqn()'s loop) on a seeded sample of the mutants
 of the functions in :data:`SAMPLE`, then print the table by function (the first run generates
 every mutant of the configured files, which takes minutes: mutmut needs them to number them)::
 
+    # the first run: generate the mutants (and run one), one OpenMP thread (mutmut forks)
+    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 mutmut run "rl101.dqn.x_dqn__mutmut_1" --max-children 1
     nice -n 19 python -m rl101.bench.mutation --run      # mutmut on the sample, then the table
     nice -n 19 python -m rl101.bench.mutation --run --only rl101.dqn.x_dqn   # one function
     python -m rl101.bench.mutation                       # the table of the last run
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -154,8 +157,11 @@ def main(argv=None) -> None:
         parser.error(f"--only takes keys of SAMPLE: {', '.join(SAMPLE)}")
     if args.run:
         names = sample(only=set(args.only) if args.only else None)
+        # mutmut forks a child per mutant; torch's OpenMP pool, started by the parent's test
+        # run, does not survive a fork (every child hangs until its timeout): no pool at all
+        env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
         subprocess.run([sys.executable, "-m", "mutmut", "run", *names, "--max-children", "1"],
-                       check=False)
+                       check=False, env=env)
     print(table(results()))
     if args.survivors:
         for name in survivors():

@@ -10,6 +10,7 @@ import sys
 
 T = "tests/test_learners.py"
 D = "tests/test_deep_layer.py"
+Q = "tests/test_dqn.py"
 #: the seven one-line loop bugs that issue 18's review found no test could see
 BUGS = [
  ("rl101/dqn.py", "value, delta = dqn_loss(q_net, target_net, batch, gamma, double=double,", "value, delta = dqn_loss(q_net, target_net, batch, gamma, double=False,", T, "double_dqn_estimates", "bug_dqn_double_ignored"),
@@ -55,6 +56,25 @@ M = BUGS + [
  ("rl101/_deep.py", '                         f"{tuple(value.shape)}")\n    err = (target - value)', '                         f"{tuple(None)}")\n    err = (target - value)', D, "value_loss_clips", "value_loss_9"),
  ("rl101/_deep.py", "v_clipped = old + torch.clamp(value - old, -float(clip), float(clip))", "v_clipped = old + torch.clamp(value - old, float(clip))", D, "value_loss_clips", "value_loss_26"),
  ("rl101/_deep.py", "return torch.max(err, (target - v_clipped).pow(2)).mean()", "return torch.max(None, (target - v_clipped).pow(2)).mean()", D, "value_loss_clips", "value_loss_32"),
+ # dqn()'s loop: the survivors of the fourth session's sample (40 mutants of rl101.dqn.x_dqn)
+ ("rl101/dqn.py", "    double: bool = True,", "    double: bool = False,", Q, "documented_recipe", "dqn_1"),
+ ("rl101/dqn.py", "    threads: int | None = 1,", "    threads: int | None = 2,", Q, "thread_count_of_one", "dqn_20"),
+ ("rl101/dqn.py", 'lr_s = as_schedule(lr, name="lr", low=0.0, high=float("inf"), low_open=True)', "lr_s = None", Q, "learning_rate_schedule_is_read", "dqn_106"),
+ ("rl101/dqn.py", 'lr_s = as_schedule(lr, name="lr", low=0.0, high=float("inf"), low_open=True)', 'lr_s = as_schedule(lr, name="lr", low=0.0, low_open=True)', Q, "learning_rate_schedule_is_read", "dqn_115"),
+ ("rl101/dqn.py", 'lr_s = as_schedule(lr, name="lr", low=0.0, high=float("inf"), low_open=True)', 'lr_s = as_schedule(lr, name="lr", low=0.0, high=float("XXinfXX"), low_open=True)', Q, "learning_rate_schedule_is_read", "dqn_121"),
+ ("rl101/dqn.py", "if final_lr > lr:", "if final_lr >= lr:", Q, "learning_rate_schedule_is_read", "dqn_162"),
+ ("rl101/dqn.py", 'low=0.0,\n                                                  high=float("inf"), low_open=True)', "low=0.0,\n                                                  low_open=True)", Q, "learning_rate_schedule_is_read", "dqn_192"),
+ ("rl101/dqn.py", 'fraction = _checks.check_unit(exploration_fraction, "exploration_fraction", "dqn")', 'fraction = _checks.check_unit(exploration_fraction, None, "dqn")', Q, "errors_name_the_argument", "dqn_229"),
+ ("rl101/dqn.py", 'eps_s = as_schedule(epsilon, name="epsilon", low=0.0, high=1.0)', "eps_s = as_schedule(epsilon, name=None, low=0.0, high=1.0)", Q, "errors_name_the_argument", "dqn_266"),
+ ("rl101/dqn.py", '_checks.check_callable(callback, "callback", "dqn")', '_checks.check_callable(callback, "XXcallbackXX", "dqn")', Q, "errors_name_the_argument", "dqn_296"),
+ ("rl101/dqn.py", '("batch_size", batch_size)', '("BATCH_SIZE", batch_size)', Q, "errors_name_the_argument", "dqn_66"),
+ ("rl101/dqn.py", 'check_non_negative_int(learning_starts, "learning_starts", "dqn")', 'check_non_negative_int(learning_starts, "dqn")', Q, "errors_name_the_argument", "dqn_89"),
+ ("rl101/dqn.py", "p.requires_grad_(False)", "p.requires_grad_(True)", Q, "frozen_target", "dqn_350"),
+ ("rl101/dqn.py", '"seconds": time.perf_counter() - start, "kept": "final"}', '"seconds": time.perf_counter() + start, "kept": "final"}', Q, "frozen_target", "dqn_388"),
+ ("rl101/dqn.py", "np.array(history, dtype=HISTORY_DTYPE), np.array(losses), encode,", "np.array(history, ), np.array(losses), encode,", Q, "frozen_target", "dqn_430"),
+ ("rl101/dqn.py", "x = encode(obs)\n                ep_return, ep_length = 0.0, 0", "x = encode(obs)\n                ep_return, ep_length = 0.0, 1", Q, "frozen_target", "dqn_505"),
+ ("rl101/dqn.py", "beta=beta_s(step)", "beta=beta_s(None)", Q, "reads_its_exponent", "dqn_528"),
+ ("rl101/dqn.py", "or out != out:", "or out == out:", Q, "keep_best_returns_the_best", "dqn_611"),
 ]
 only = set(sys.argv[1:])
 for path, old, new, test_file, test, label in M:
