@@ -4,6 +4,8 @@ iteration does) and the maximization-bias example."""
 
 from __future__ import annotations
 
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -725,8 +727,7 @@ def test_dqn_defaults_are_the_documented_recipe():
     # and the run: 1,300 CartPole steps (two training phases, at steps 1,024 and 1,280) with
     # nothing passed and with every default passed, weight for weight
     def run(**kw):
-        t = dqn.dqn(gym.make("CartPole-v1"), n_steps=1300, rng=np.random.default_rng(11), **kw)
-        return t
+        return dqn.dqn(gym.make("CartPole-v1"), n_steps=1300, rng=np.random.default_rng(11), **kw)
 
     a, b = run(), run(**DOCUMENTED_DEFAULTS)
     assert len(a.losses) == 2 * 64
@@ -763,9 +764,9 @@ def test_dqn_errors_name_the_argument(bad, error, name):
 
 def test_dqn_records_episodes_time_and_a_frozen_target():
     # _Constant(True): every episode is 5 steps of reward 1, then terminated
-    t0 = __import__("time").perf_counter()
+    t0 = time.perf_counter()
     t = dqn.dqn(_Constant(True), n_steps=23, rng=np.random.default_rng(0), **_FAST)
-    wall = __import__("time").perf_counter() - t0
+    wall = time.perf_counter() - t0
     h = t.history
     assert h.dtype.names == ("return", "length", "terminated", "step")
     assert_array_equal(h["length"], [5, 5, 5, 5])

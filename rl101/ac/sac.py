@@ -99,14 +99,17 @@ class TwinQ(nn.Module):
             nn.Parameter(torch.stack([net[k].bias.detach() for net in layers])[:, None, :]
                          .contiguous()) for k in range(3))
 
-    def forward(self, xa: torch.Tensor) -> torch.Tensor:
-        """(B, in_dim) -> (2, B)."""
-        h = xa.expand(2, *xa.shape)
+    def _layers(self, h: torch.Tensor, i: int | None = None) -> torch.Tensor:
+        """Both critics on (2, B, in_dim) (``i`` None), or critic ``i`` on (B, in_dim)."""
         for k, (w, b) in enumerate(zip(self.weight, self.bias, strict=True)):
-            h = torch.baddbmm(b, h, w)
+            h = torch.baddbmm(b, h, w) if i is None else torch.addmm(b[i], h, w[i])
             if k < 2:
                 h = torch.relu(h)
-        return h[..., 0]
+        return h
+
+    def forward(self, xa: torch.Tensor) -> torch.Tensor:
+        """(B, in_dim) -> (2, B)."""
+        return self._layers(xa.expand(2, *xa.shape))[..., 0]
 
     def __len__(self) -> int:
         return 2
@@ -122,12 +125,7 @@ class _Critic:
         self.twin, self.i = twin, i
 
     def __call__(self, xa: torch.Tensor) -> torch.Tensor:
-        h = xa
-        for k, (w, b) in enumerate(zip(self.twin.weight, self.twin.bias, strict=True)):
-            h = torch.addmm(b[self.i], h, w[self.i])
-            if k < 2:
-                h = torch.relu(h)
-        return h
+        return self.twin._layers(xa, self.i)
 
 
 # -------------------------------------------------------------------------------------------
